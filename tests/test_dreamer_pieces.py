@@ -218,16 +218,24 @@ def _vector_batch(B, T, D, A, pixels=None):
     return batch
 
 
-SIZE_CASES = ["tiny", "S", "M", pytest.param("L", marks=pytest.mark.slow), pytest.param("XL", marks=pytest.mark.slow)]
+SIZE_CASES = [
+    ("tiny", "2023"),
+    ("tiny", "torchrl"),
+    ("S", "2023"),
+    ("S", "torchrl"),
+    ("M", "2023"),
+    pytest.param("L", "2023", marks=pytest.mark.slow),
+    pytest.param("XL", "2023", marks=pytest.mark.slow),
+]
 
 
-@pytest.mark.parametrize("size", SIZE_CASES)
-def test_module_shapes_per_size(size):
+@pytest.mark.parametrize("size,arch", SIZE_CASES)
+def test_module_shapes_per_size(size, arch):
     torch.manual_seed(0)
     if size == "tiny":
-        cfg = make_config("tiny")
+        cfg = make_config("tiny", arch=arch)
     else:
-        cfg = make_config("paper", size=size)
+        cfg = make_config("paper", size=size, arch=arch)
         assert (cfg.deter, cfg.units, cfg.layers, cfg.cnn_depth) == tuple(SIZES[size].values())
     shapes = {"observation": (7,), "pixels": (3, 64, 64)}
     with torch.no_grad():
@@ -268,11 +276,12 @@ def test_continuous_actor_distribution():
 
 
 # ----------------------------------------------------------------------------- RSSM deviation
-def test_rssm_encodes_first_observation_and_keeps_first_action():
+@pytest.mark.parametrize("arch", ["2023", "torchrl"])
+def test_rssm_encodes_first_observation_and_keeps_first_action(arch):
     """DEVIATION (networks.RSSM.observe): at an episode start we encode obs_0 and keep a_0;
     torchrl's RSSMRolloutV3 zeroes a_0 on a reset step and never sees obs_0."""
     torch.manual_seed(0)
-    cfg = make_config("tiny")
+    cfg = make_config("tiny", arch=arch)
     rssm = RSSM(cfg, action_dim=2, embed_dim=6)
     B, T = 1, 3
     embed = torch.randn(B, T, 6)
@@ -293,10 +302,12 @@ def test_rssm_encodes_first_observation_and_keeps_first_action():
     # acting path at a reset gives the same start belief as training
     z0, h0, _ = rssm.obs_step(torch.zeros(1, cfg.stoch * cfg.classes), torch.zeros(1, cfg.deter), torch.zeros(1, 2), e_first1[:, 0], torch.tensor([True]))
     assert torch.allclose(h0, rssm._start_deter(h0))
+    if arch != "torchrl":
+        return
 
     # torchrl's rollout: a_0 at the reset step is ignored
-    prior = TensorDictModule(rssm.prior, in_keys=["state", "belief", "action"], out_keys=[("next", "prior_logits"), ("next", "state"), ("next", "belief")])
-    post = TensorDictModule(rssm.posterior, in_keys=[("next", "belief"), ("next", "encoded_latents")], out_keys=[("next", "posterior_logits"), ("next", "state")])
+    prior = TensorDictModule(rssm.core.prior, in_keys=["state", "belief", "action"], out_keys=[("next", "prior_logits"), ("next", "state"), ("next", "belief")])
+    post = TensorDictModule(rssm.core.posterior, in_keys=[("next", "belief"), ("next", "encoded_latents")], out_keys=[("next", "posterior_logits"), ("next", "state")])
     rollout = RSSMRolloutV3(prior, post)
 
     def run(action):

@@ -6,8 +6,16 @@ import torch
 from torch import nn
 
 from .behavior import ActorCritic
-from .presets import DreamerConfig
+from .presets import PRECISIONS, DreamerConfig
 from .world_model import WorldModel
+
+
+def autocast(cfg: DreamerConfig, device: torch.device):
+    """bfloat16 autocast of the forward passes when ``cfg.precision == 'bfloat16'`` (float32
+    parameters and optimiser; norms, logits and losses stay float32, see layers.py/networks.py)."""
+    if cfg.precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {list(PRECISIONS)}, got {cfg.precision!r}")
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bfloat16")
 
 
 def _make_opt(params, lr, eps, kind):
@@ -33,6 +41,7 @@ class DreamerAgent(nn.Module):
         self.actor_opt = _make_opt(self.ac.actor.parameters(), cfg.actor_lr, cfg.actor_eps, cfg.optimizer)
         self.critic_opt = _make_opt(self.ac.critic.parameters(), cfg.critic_lr, cfg.critic_eps, cfg.optimizer)
         self._actor_params = list(self.ac.actor.parameters())
+        autocast(cfg, torch.device("cpu"))  # validates cfg.precision
         if cfg.compile:
             self.wm.rssm.compile_step()
             self.ac.compile_imagination()
@@ -49,19 +58,26 @@ class DreamerAgent(nn.Module):
         opt.step()
         return float(norm)
 
+    @property
+    def device(self) -> torch.device:
+        return next(self.parameters()).device
+
     def train_world_model(self, batch: dict) -> tuple[dict, dict]:
-        loss, metrics, starts = self.wm.loss(batch)
+        with autocast(self.cfg, self.device):
+            loss, metrics, starts = self.wm.loss(batch)
         metrics["wm/grad_norm"] = self._step(self.model_opt, list(self.wm.parameters()), loss, self.cfg.model_clip)
         return metrics, starts
 
     def train_behavior(self, starts: dict) -> dict:
-        actor_loss, metrics, traj = self.ac.actor_loss(self.wm, starts)
+        with autocast(self.cfg, self.device):
+            actor_loss, metrics, traj = self.ac.actor_loss(self.wm, starts)
         # Only the actor is updated by the actor loss; autograd.grad keeps world-model/critic grads out
         # (with backprop gradients the loss depends on them).
         grads = torch.autograd.grad(actor_loss, self._actor_params, allow_unused=True)
         grads = [torch.zeros_like(p) if g is None else g for p, g in zip(self._actor_params, grads)]
         metrics["actor/grad_norm"] = self._step(self.actor_opt, self._actor_params, actor_loss, self.cfg.actor_clip, grads)
-        critic_loss, cmetrics = self.ac.critic_loss(traj)
+        with autocast(self.cfg, self.device):
+            critic_loss, cmetrics = self.ac.critic_loss(traj)
         metrics.update(cmetrics)
         metrics["critic/grad_norm"] = self._step(
             self.critic_opt, list(self.ac.critic.parameters()), critic_loss, self.cfg.critic_clip
@@ -87,20 +103,22 @@ class DreamerAgent(nn.Module):
         self.critic_opt.load_state_dict(state["critic"])
 
     # ------------------------------------------------------------------ acting
+    @torch.no_grad()
     def initial_state(self, batch: int) -> dict:
-        stoch, deter = self.wm.rssm.initial((batch,))
+        stoch, deter = (x.clone() for x in self.wm.rssm.initial((batch,)))
         return {"stoch": stoch, "deter": deter, "action": torch.zeros(batch, self.action_dim)}
 
     @torch.no_grad()
     def act(self, obs: dict, is_first: torch.Tensor, state: dict, explore: bool = True) -> tuple[torch.Tensor, dict, torch.Tensor]:
         """One policy step for a batch of envs. Returns (action in [-1, 1] or one-hot, new state,
         predicted reward of the state just observed, i.e. of the reward that led to ``obs``)."""
-        embed = self.wm.encoder(obs)
-        stoch, deter, _ = self.wm.rssm.obs_step(state["stoch"], state["deter"], state["action"], embed, is_first)
-        feat = self.wm.rssm.feat(stoch, deter)
-        pred_reward = self.wm.reward(feat)
-        dist = self.ac.policy(feat)
-        action = dist.sample() if explore else dist.mode()
+        with autocast(self.cfg, self.device):
+            embed = self.wm.encoder(obs)
+            stoch, deter, _ = self.wm.rssm.obs_step(state["stoch"], state["deter"], state["action"], embed, is_first)
+            feat = self.wm.rssm.feat(stoch, deter)
+            pred_reward = self.wm.reward(feat)
+            dist = self.ac.policy(feat)
+            action = dist.sample() if explore else dist.mode()
         if not self.discrete:
             action = action.clamp(-1.0, 1.0)
         return action, {"stoch": stoch, "deter": deter, "action": action}, pred_reward

@@ -61,7 +61,8 @@ class ActorCritic(nn.Module):
         self.cfg = cfg
         self.discrete = discrete
         self.action_dim = action_dim
-        self.actor = mlp_head(feat_dim, action_dim if discrete else 2 * action_dim, cfg, outscale=1.0)
+        # continuous: mean and std outputs, two output layers in the reference
+        self.actor = mlp_head(feat_dim, action_dim if discrete else 2 * action_dim, cfg, outscale=1.0, parts=1 if discrete else 2)
         self.critic = mlp_head(feat_dim, cfg.bins, cfg, outscale=0.0)
         self.slow_critic = copy.deepcopy(self.critic).requires_grad_(False)
         lo, hi = cfg.retnorm_percentiles

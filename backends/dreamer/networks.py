@@ -1,8 +1,12 @@
-"""DreamerV3 networks on torchrl's modules: multi-key encoder/decoder, RSSM, MLP heads.
+"""DreamerV3 networks: multi-key encoder/decoder, RSSM, MLP heads, in two architectures.
 
-torchrl pieces used: :class:`RSSMPriorV3` (``recurrent_model='block_gru'``), :class:`RSSMPosteriorV3`
-(``use_rms_norm=True``), :class:`DreamerV3MLP`, :class:`DreamerV3ImageEncoder`,
-:class:`DreamerV3ImageDecoder` and the straight-through categorical sampler.
+``cfg.arch='2023'`` (default): the 2023 reference's layers (LayerNorm, LayerNorm GRU, 4 x 4 stride-2
+convolutions, learned initial state), our own code in :mod:`.layers` because torchrl ships only the
+2024 design. ``cfg.arch='torchrl'``: torchrl's modules, :class:`RSSMPriorV3`
+(``recurrent_model='block_gru'``), :class:`RSSMPosteriorV3` (``use_rms_norm=True``),
+:class:`DreamerV3MLP`, :class:`DreamerV3ImageEncoder`, :class:`DreamerV3ImageDecoder` (RMSNorm, block
+GRU with ``gru_blocks`` blocks, odd kernels: ``cnn_kernel`` 5), with a zero initial state. Both
+share the straight-through categorical sampler of torchrl and the layout fix below.
 
 Deviations (each has a test in tests/test_dreamer_pieces.py):
 
@@ -11,18 +15,19 @@ Deviations (each has a test in tests/test_dreamer_pieces.py):
   a_t, next obs_{t+1}) that means the first observation of an episode is never encoded and the first
   action is dropped. The reference (danijar) encodes obs_0 at ``is_first`` from the initial state and
   then obs_1 with a_0. :meth:`RSSM.observe` does the same: where a step is an episode's first, it
-  first builds the start state ``z_0 = post(h_0, e(obs_0))`` with ``h_0 = f(0, 0, 0)`` (exactly what
-  the acting path :meth:`RSSM.obs_step` does at a reset), then steps with a_0 to obs_1.
-- Normalisation and GRU core (see presets.py): RMSNorm and torchrl's block GRU with one block
-  instead of the 2023 LayerNorm dense GRU; the prior head has one hidden layer (``img_out``) and the
-  posterior one (``obs_out``), as in 2023.
+  first builds the start state ``z_0 = post(h_0, e(obs_0))`` with ``h_0 = f(z_init, h_init, 0)``
+  (exactly what the acting path :meth:`RSSM.obs_step` does at a reset), then steps with a_0 to
+  obs_1. ``(z_init, h_init)`` is the learned initial state for ``arch='2023'`` (``tanh`` of a
+  parameter and the mode of its prior, reference ``initial: learned``), zeros for ``'torchrl'``.
 - Zero-initialised output layers (``outscale=0``) for reward and critic, as the reference.
+- Head outputs (logits, means) are float32 also under bfloat16 autocast (reference: ``astype(f32)``).
 """
 
 from __future__ import annotations
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 from torchrl.modules.models.model_based import (
     DreamerV3ImageDecoder,
     DreamerV3ImageEncoder,
@@ -32,8 +37,28 @@ from torchrl.modules.models.model_based import (
     _straight_through_categorical,
 )
 
+from . import layers
 from .dists import symlog
 from .presets import DreamerConfig
+
+ARCHS = ("2023", "torchrl")
+
+
+def check_arch(cfg: DreamerConfig) -> str:
+    if cfg.arch not in ARCHS:
+        raise ValueError(f"arch must be one of {list(ARCHS)}, got {cfg.arch!r}")
+    return cfg.arch
+
+
+class _Float32(nn.Module):
+    """Casts a head's output to float32 (torchrl's MLP under autocast returns bfloat16)."""
+
+    def __init__(self, net: nn.Module):
+        super().__init__()
+        self.net = net
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x).float()
 
 
 def split_keys(obs_shapes: dict[str, tuple]) -> tuple[list[str], list[str]]:
@@ -59,13 +84,21 @@ class MultiEncoder(nn.Module):
                 raise ValueError(f"all image observations must share H, W: {shapes}")
             channels = sum(s[0] for s in shapes)
             self.image_shape = (channels, *shapes[0][1:])
-            self.cnn = DreamerV3ImageEncoder(
-                in_channels=channels, depth=cfg.cnn_depth, mults=tuple(cfg.cnn_mults), kernel_size=cfg.cnn_kernel
-            )
-            self.out_dim += self.cnn.output_features(self.image_shape)
+            if check_arch(cfg) == "2023":
+                _check_square(self.image_shape)
+                self.cnn = layers.ConvEncoder(channels, self.image_shape[1], cfg.cnn_depth)
+                self.out_dim += self.cnn.out_dim
+            else:
+                self.cnn = DreamerV3ImageEncoder(
+                    in_channels=channels, depth=cfg.cnn_depth, mults=tuple(cfg.cnn_mults), kernel_size=cfg.cnn_kernel
+                )
+                self.out_dim += self.cnn.output_features(self.image_shape)
         if self.mlp_keys:
             self.vector_dim = sum(int(obs_shapes[k][0]) for k in self.mlp_keys)
-            self.mlp = DreamerV3MLP(self.vector_dim, None, depth=cfg.layers, num_cells=cfg.units)
+            if check_arch(cfg) == "2023":
+                self.mlp = layers.MLP(self.vector_dim, None, cfg.layers, cfg.units)
+            else:
+                self.mlp = DreamerV3MLP(self.vector_dim, None, depth=cfg.layers, num_cells=cfg.units)
             self.out_dim += cfg.units
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -92,17 +125,28 @@ class MultiDecoder(nn.Module):
         if self.cnn_keys:
             shapes = [self.obs_shapes[k] for k in self.cnn_keys]
             channels = sum(s[0] for s in shapes)
-            self.cnn = DreamerV3ImageDecoder(
-                in_features=feat_dim,
-                image_shape=(channels, *shapes[0][1:]),
-                depth=cfg.cnn_depth,
-                mults=tuple(cfg.cnn_mults),
-                kernel_size=cfg.cnn_kernel,
-                num_blocks=1,  # 2023: a dense projection to the 4x4 map
-            )
+            image_shape = (channels, *shapes[0][1:])
+            if check_arch(cfg) == "2023":
+                self.cnn = layers.ConvDecoder(feat_dim, image_shape, cfg.cnn_depth)
+            else:
+                self.cnn = _Float32(
+                    DreamerV3ImageDecoder(
+                        in_features=feat_dim,
+                        image_shape=image_shape,
+                        depth=cfg.cnn_depth,
+                        mults=tuple(cfg.cnn_mults),
+                        kernel_size=cfg.cnn_kernel,
+                        num_blocks=1,  # 2023: a dense projection to the 4x4 map
+                    )
+                )
         if self.mlp_keys:
             self.vector_dims = [int(self.obs_shapes[k][0]) for k in self.mlp_keys]
-            self.mlp = DreamerV3MLP(feat_dim, sum(self.vector_dims), depth=cfg.layers, num_cells=cfg.units)
+            if check_arch(cfg) == "2023":
+                self.mlp = layers.MLP(feat_dim, sum(self.vector_dims), cfg.layers, cfg.units)
+                for part in self.mlp.out.weight.data.split(self.vector_dims, 0):
+                    layers.init_weight(part, "uniform")  # one output layer per key in the reference
+            else:
+                self.mlp = _Float32(DreamerV3MLP(feat_dim, sum(self.vector_dims), depth=cfg.layers, num_cells=cfg.units))
 
     def forward(self, feat: torch.Tensor) -> dict[str, torch.Tensor]:
         out = {}
@@ -130,16 +174,42 @@ class MultiDecoder(nn.Module):
         return losses
 
 
-class RSSM(nn.Module):
-    """Discrete RSSM from torchrl's prior/posterior modules, driven by tensors.
-
-    ``stoch`` is the flat one-hot sample ``[..., stoch * classes]``, ``deter`` the GRU state.
-    """
+class _Core2023(nn.Module):
+    """The 2023 reference RSSM's networks (``img_in``, GRU, ``img_out``/``img_stats``,
+    ``obs_out``/``obs_stats``) and its learned initial state."""
 
     def __init__(self, cfg: DreamerConfig, action_dim: int, embed_dim: int):
         super().__init__()
-        self.stoch, self.classes, self.deter = cfg.stoch, cfg.classes, cfg.deter
-        self.unimix = cfg.unimix
+        flat = cfg.stoch * cfg.classes
+        self.img_in = layers.Dense(flat + action_dim, cfg.units)
+        self.gru = layers.LayerNormGRU(cfg.units, cfg.deter)
+        self.img_out = layers.Dense(cfg.deter, cfg.units)
+        self.img_stats = layers.out_linear(cfg.units, flat)
+        self.obs_out = layers.Dense(cfg.deter + embed_dim, cfg.units)
+        self.obs_stats = layers.out_linear(cfg.units, flat)
+        self.initial_deter = nn.Parameter(torch.zeros(cfg.deter))
+
+    def update_belief(self, stoch, deter, action):
+        return self.gru(self.img_in(torch.cat([stoch, action.to(stoch.dtype)], -1)), deter)
+
+    def prior_logits(self, deter):
+        return self.img_stats(self.img_out(deter)).float()
+
+    def post_logits(self, deter, embed):
+        return self.obs_stats(self.obs_out(torch.cat([deter, embed.to(deter.dtype)], -1))).float()
+
+    def start(self, classes: int) -> tuple[torch.Tensor, torch.Tensor]:
+        deter = torch.tanh(self.initial_deter)[None]
+        logits = self.prior_logits(deter)
+        stoch = F.one_hot(logits.reshape(1, -1, classes).argmax(-1), classes).to(deter.dtype).flatten(-2)
+        return stoch, deter
+
+
+class _CoreTorchRL(nn.Module):
+    """torchrl's :class:`RSSMPriorV3` / :class:`RSSMPosteriorV3`, zero initial state."""
+
+    def __init__(self, cfg: DreamerConfig, action_dim: int, embed_dim: int):
+        super().__init__()
         self.prior = RSSMPriorV3(
             action_shape=(action_dim,),
             hidden_dim=cfg.units,
@@ -163,43 +233,76 @@ class RSSM(nn.Module):
             num_layers=1,
             unimix=cfg.unimix,
         )
+        self.flat, self.deter = cfg.stoch * cfg.classes, cfg.deter
+
+    # the private helpers below are the ones torchrl's own RSSMStateEstimatorV3 / RSSMRolloutV3 use
+    def update_belief(self, stoch, deter, action):
+        return self.prior._update_belief(stoch, deter, action)
+
+    def prior_logits(self, deter):
+        return self.prior.rnn_to_prior_projector(deter).float()
+
+    def post_logits(self, deter, embed):
+        return self.posterior._logits(deter, embed).float().flatten(-2)
+
+    def start(self, classes: int) -> tuple[torch.Tensor, torch.Tensor]:
+        weight = self.posterior.parameters().__next__()
+        return weight.new_zeros(1, self.flat), weight.new_zeros(1, self.deter)
+
+
+class RSSM(nn.Module):
+    """Discrete RSSM driven by tensors (``cfg.arch`` picks the networks, see the module docstring).
+
+    ``stoch`` is the flat one-hot sample ``[..., stoch * classes]``, ``deter`` the GRU state
+    ``[..., deter]``; logits are ``[..., stoch, classes]`` float32.
+    """
+
+    def __init__(self, cfg: DreamerConfig, action_dim: int, embed_dim: int):
+        super().__init__()
+        self.stoch, self.classes, self.deter = cfg.stoch, cfg.classes, cfg.deter
+        self.unimix = cfg.unimix
+        self.core = (_Core2023 if check_arch(cfg) == "2023" else _CoreTorchRL)(cfg, action_dim, embed_dim)
         self.action_dim = action_dim
         self.feat_dim = cfg.stoch * cfg.classes + cfg.deter
         self._step_fn = self._observe_step
 
-    # The private helpers below are the ones torchrl's own RSSMStateEstimatorV3 / RSSMRolloutV3 use.
+    def _logits(self, flat: torch.Tensor) -> torch.Tensor:
+        return flat.reshape(*flat.shape[:-1], self.stoch, self.classes)
+
     def sample(self, logits: torch.Tensor) -> torch.Tensor:
         return _straight_through_categorical(logits, self.unimix).flatten(-2)
 
     def initial(self, batch_shape, device=None) -> tuple[torch.Tensor, torch.Tensor]:
-        stoch = torch.zeros(*batch_shape, self.stoch * self.classes, device=device)
-        deter = torch.zeros(*batch_shape, self.deter, device=device)
-        return stoch, deter
+        """The initial state ``(z_init, h_init)`` broadcast to ``batch_shape`` (before any step)."""
+        stoch, deter = self.core.start(self.classes)
+        shape = (*batch_shape, -1)
+        return stoch.expand(shape), deter.expand(shape)
 
     def feat(self, stoch: torch.Tensor, deter: torch.Tensor) -> torch.Tensor:
-        return torch.cat([stoch, deter], -1)
+        return torch.cat([stoch, deter.to(stoch.dtype)], -1)
 
     def _start_deter(self, like: torch.Tensor) -> torch.Tensor:
-        """h_0 = f(z=0, h=0, a=0): the belief the acting path has at a reset."""
-        zeros_s = like.new_zeros(1, self.stoch * self.classes)
-        zeros_h = like.new_zeros(1, self.deter)
-        zeros_a = like.new_zeros(1, self.action_dim)
-        return self.prior._update_belief(zeros_s, zeros_h, zeros_a)
+        """h_0 = f(z_init, h_init, a=0): the belief the acting path has at a reset."""
+        stoch, deter = self.core.start(self.classes)
+        return self.core.update_belief(stoch, deter, like.new_zeros(1, self.action_dim))
 
     def obs_step(self, stoch, deter, action, embed, reset):
         """Acting path: belief update with the previous action, then the posterior (no prior head).
-        ``reset`` [...] bool zeroes state, belief and previous action (a new episode)."""
+        ``reset`` [...] bool replaces state and belief by the initial state and zeroes the previous
+        action (a new episode)."""
         r = reset.reshape(*reset.shape, 1)
-        stoch = torch.where(r, 0, stoch)
-        deter = torch.where(r, 0, deter)
+        stoch0, deter0 = self.core.start(self.classes)
+        stoch = torch.where(r, stoch0, stoch)
+        deter = torch.where(r, deter0, deter)
         action = torch.where(r, 0, action)
-        deter = self.prior._update_belief(stoch, deter, action)
-        logits = self.posterior._logits(deter, embed)
+        deter = self.core.update_belief(stoch, deter, action)
+        logits = self._logits(self.core.post_logits(deter, embed))
         return self.sample(logits), deter, logits
 
     def _observe_step(self, stoch, deter, action, embed):
-        prior_logits, deter = self.prior._belief_and_logits(stoch, deter, action)
-        post_logits = self.posterior._logits(deter, embed)
+        deter = self.core.update_belief(stoch, deter, action)
+        prior_logits = self._logits(self.core.prior_logits(deter))
+        post_logits = self._logits(self.core.post_logits(deter, embed))
         return prior_logits, post_logits, deter
 
     def compile_step(self, **kwargs) -> None:
@@ -216,20 +319,21 @@ class RSSM(nn.Module):
             embed_first: ``[B, T, E]`` embeddings of the root obs_t, read where ``is_first``.
 
         Returns dict of ``[B, T, ...]``: stoch, deter (posterior state after obs_{t+1}), prior_logits,
-        post_logits. Position 0 of a sequence that is not an episode start begins from zeros.
+        post_logits. Position 0 of a sequence that is not an episode start begins from the initial
+        state.
         """
         B, T = action.shape[:2]
-        stoch, deter = self.initial((B,), device=action.device)
+        stoch, deter = self.initial((B,))
         start_deter = self._start_deter(deter) if bool(is_first.any()) else None
         out = {"stoch": [], "deter": [], "prior_logits": [], "post_logits": []}
         for t in range(T):
             first = is_first[:, t]
             if start_deter is not None and bool(first.any()):
                 h0 = start_deter.expand(B, -1)
-                z0 = self.sample(self.posterior._logits(h0, embed_first[:, t]))
+                z0 = self.sample(self._logits(self.core.post_logits(h0, embed_first[:, t])))
                 m = first.unsqueeze(-1)
-                stoch = torch.where(m, z0, stoch)
-                deter = torch.where(m, h0, deter)
+                stoch = torch.where(m, z0.to(stoch.dtype), stoch)
+                deter = torch.where(m, h0.to(deter.dtype), deter)
             prior_logits, post_logits, deter = self._step_fn(stoch, deter, action[:, t], embed[:, t])
             stoch = self.sample(post_logits)
             out["stoch"].append(stoch)
@@ -239,9 +343,18 @@ class RSSM(nn.Module):
         return {k: torch.stack(v, 1) for k, v in out.items()}
 
     def img_step(self, stoch, deter, action):
-        prior_logits, deter = self.prior._belief_and_logits(stoch, deter, action)
-        return self.sample(prior_logits), deter
+        deter = self.core.update_belief(stoch, deter, action)
+        return self.sample(self._logits(self.core.prior_logits(deter))), deter
 
 
-def mlp_head(in_dim: int, out_dim: int, cfg: DreamerConfig, outscale: float = 1.0) -> DreamerV3MLP:
-    return DreamerV3MLP(in_dim, out_dim, depth=cfg.layers, num_cells=cfg.units, outscale=outscale)
+def mlp_head(in_dim: int, out_dim: int, cfg: DreamerConfig, outscale: float = 1.0, parts: int = 1) -> nn.Module:
+    """An MLP head ``[..., in_dim] -> [..., out_dim]`` (float32) of ``cfg.layers`` x ``cfg.units``.
+    ``parts``: the output is that many quantities, each initialised as its own layer (2023)."""
+    if check_arch(cfg) == "2023":
+        return layers.MLP(in_dim, out_dim, cfg.layers, cfg.units, outscale, parts)
+    return _Float32(DreamerV3MLP(in_dim, out_dim, depth=cfg.layers, num_cells=cfg.units, outscale=outscale))
+
+
+def _check_square(image_shape: tuple) -> None:
+    if image_shape[1] != image_shape[2]:
+        raise ValueError(f"arch='2023' needs square images, got {image_shape}")

@@ -24,10 +24,14 @@ differ, ``paper`` takes the 2023 value:
   (2048, 768, 4, 64), (4096, 1024, 5, 96); 32 x 32 latents with 1% unimix; free bits 1 nat on the
   KL summed over the 32 latents; dyn 0.5 / rep 0.1.
 
-Not reproduced (architecture, documented here and in ``networks.py``): the 2023 networks use
-LayerNorm (eps 1e-3) and a single dense GRU layer; we use torchrl's RMSNorm layers and its
-``block_gru`` recurrent core with ``num_blocks=1`` (one block = dense), and 5x5 convolutions
-(torchrl's image encoder needs an odd kernel; the 2023 CNN used 4x4 kernels).
+- the 2023 networks (``arch='2023'``, our own ``layers.py``): LayerNorm (eps 1e-3) dense layers, the
+  LayerNorm GRU, 4x4 stride-2 convolutions, truncated-normal / uniform fan-average inits, learned
+  initial state; ``arch='torchrl'`` gives torchrl's 2024-style modules (RMSNorm, ``block_gru``,
+  5x5 convolutions) instead.
+- 16-bit compute: the reference trains in float16 with loss scaling on a GPU (``jax.precision:
+  float16``; float32 only for atari100k). ``precision='bfloat16'`` is the CPU/GPU analogue here:
+  autocast of every forward pass with float32 parameters, norms, logits and losses, no loss scaling
+  needed. On this CPU (AMX) it makes the S update about twice as fast (benchmarks/dreamer_speed.py).
 
 ``train_ratio`` is danijar's definition: replayed steps (batch_size * batch_length per update) per
 policy step. One policy step is one agent decision; with action repeat it is several env frames.
@@ -55,9 +59,12 @@ PAPER_ENV_SETTINGS: dict[str, dict] = {
     "earthmoving": dict(size="L", train_ratio=64),
     "crafter": dict(size="XL", train_ratio=64),
     "dmc": dict(size="S", train_ratio=512),
-    "atari": dict(size="S", train_ratio=1024),  # the atari100k config: S-like size, ratio 1024
+    "atari": dict(size="S", train_ratio=1024, precision="float32"),  # the atari100k config: S-like size, ratio 1024, float32
     "metaworld": dict(size="S", train_ratio=512),  # not in the release; DMC-like default
 }
+
+
+PRECISIONS = ("float32", "bfloat16")
 
 
 @dataclass
@@ -69,9 +76,10 @@ class DreamerConfig:
     cnn_depth: int = 32
     stoch: int = 32
     classes: int = 32
-    gru_blocks: int = 1  # torchrl block GRU with one block == a dense GRU (see module docstring)
-    cnn_mults: tuple = (1, 2, 4, 8)  # 64 -> 4x4 at minres 4, as the 2023 encoder
-    cnn_kernel: int = 5
+    arch: str = "2023"  # "2023": the reference's layers (layers.py); "torchrl": torchrl's 2024-style modules
+    gru_blocks: int = 1  # arch=torchrl: blocks of torchrl's block GRU (1 == a dense GRU)
+    cnn_mults: tuple = (1, 2, 4, 8)  # arch=torchrl: 64 -> 4x4, as the 2023 encoder (2023 arch: always doubling)
+    cnn_kernel: int = 5  # arch=torchrl: its encoder needs odd kernels (2023 arch: 4x4)
     unimix: float = 0.01
     # --- world model loss
     free_bits: float = 1.0
@@ -119,6 +127,7 @@ class DreamerConfig:
     num_envs: int = 1
     collect_chunk: int = 16  # env steps collected between updates bursts (written to replay at once)
     # --- speed
+    precision: str = "bfloat16"  # "bfloat16": autocast of forward passes (reference: 16-bit compute); or "float32"
     compile: bool = False  # torch.compile the RSSM observe step and the imagination step (CPU: slow to compile)
     threads: int = 0  # torch.set_num_threads if > 0
 
@@ -143,8 +152,10 @@ class DreamerConfig:
 #: critic lr 1e-4 the value was still at 10% of it after 2k updates and the run did not beat a random
 #: policy: benchmarks/results/dreamer_cpu_learning_cartpole_balance). Everything else (losses,
 #: unimix, free bits, KL scales, two-hot heads, return normalisation, slow critic, lambda, entropy)
-#: is the paper's.
+#: is the paper's. float32: at these widths bfloat16 autocast saves nothing on this CPU (the casts cost
+#: what the matmuls gain; benchmarks/dreamer_speed.py).
 TINY_OVERRIDES = dict(
+    precision="float32",
     deter=128,
     units=128,
     layers=1,
@@ -187,6 +198,8 @@ def make_config(preset: str = "tiny", size: str | None = None, env_name: str | N
         cfg = cfg.replace(**SIZES[size])
         if "train_ratio" in env_settings:
             cfg = cfg.replace(train_ratio=float(env_settings["train_ratio"]))
+        if "precision" in env_settings:
+            cfg = cfg.replace(precision=env_settings["precision"])
     elif preset == "tiny":
         if size not in (None, "tiny"):
             cfg = cfg.replace(**SIZES[size])  # tiny training settings at a paper size (benchmarks)
@@ -204,4 +217,8 @@ def make_config(preset: str = "tiny", size: str | None = None, env_name: str | N
         if k in ("cnn_mults", "retnorm_percentiles"):
             v = tuple(v)
         conv[k] = v
-    return cfg.replace(**conv)
+    cfg = cfg.replace(**conv)
+    for name, allowed in (("arch", ("2023", "torchrl")), ("precision", PRECISIONS)):
+        if getattr(cfg, name) not in allowed:
+            raise ValueError(f"{name} must be one of {list(allowed)}, got {getattr(cfg, name)!r}")
+    return cfg

@@ -7,6 +7,7 @@ preset: tiny
 size: null              # paper: S, M, L or XL (default: the DreamSmooth run's size for this env, else S)
 observations: [observation, pixels]   # vectors, 64x64 images, or both (a dict observation)
 # world model
+arch: null              # 2023 (the reference's LayerNorm layers, our own code) or torchrl (its 2024-style modules)
 deter: null
 units: null
 layers: null
@@ -35,6 +36,7 @@ train_ratio: null       # replayed steps (batch_size * batch_length per update) 
 replay_size: null
 prefill: null           # random-policy steps before training
 collect_chunk: null     # policy steps per replay write
+precision: null         # bfloat16 (paper: autocast, the reference's 16-bit compute) or float32 (tiny)
 compile: null           # torch.compile the RSSM observe step (slow to compile on CPU)
 log_every: null         # env steps between update-metric rows (default max(collect_chunk, 1000))
 sparse_threshold: null  # Fig. 6 rates for envs without reward-source labels: |raw| above = event
