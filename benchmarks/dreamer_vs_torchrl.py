@@ -374,6 +374,76 @@ class Ours:
         return t1 - t0, t2 - t0
 
 
+def torchrl_breakdown(trl: "TorchRLDreamer", updates: int) -> None:
+    """Where torchrl's full update spends its time: wall time of its pieces inside ``updates`` extra
+    full updates (wrapping the loss modules' forwards, ``env.rollout``, the actor's ``get_dist``
+    re-evaluation, the one summed backward, the optimizer step). Runs after the timed reps."""
+    times: dict[str, list[float]] = {}
+
+    def wrap(obj, attr, label):
+        times[label] = []
+        fn = getattr(obj, attr)
+        own = vars(obj).get(attr)  # an instance attribute to put back, or None (a class method)
+
+        def timed(*a, **k):
+            t0 = time.perf_counter()
+            out = fn(*a, **k)
+            times[label].append(time.perf_counter() - t0)
+            return out
+
+        setattr(obj, attr, timed)
+        return own
+
+    loss = trl.loss
+    restore = [
+        (loss.model_loss, "forward", wrap(loss.model_loss, "forward", "DreamerV3ModelLoss forward")),
+        (loss.actor_loss, "forward", wrap(loss.actor_loss, "forward", "DreamerV3ActorLoss forward (all)")),
+        (
+            loss.actor_loss.model_based_env,
+            "rollout",
+            wrap(loss.actor_loss.model_based_env, "rollout", "  of which DreamerEnv.rollout (15 steps)"),
+        ),
+        (
+            loss.actor_loss.actor_model,
+            "get_dist",
+            wrap(loss.actor_loss.actor_model, "get_dist", "  of which actor re-evaluation for the entropy"),
+        ),
+        (loss.value_loss, "forward", wrap(loss.value_loss, "forward", "DreamerV3ValueLoss forward (imagined)")),
+        (loss.value_loss, "replay_value_loss", wrap(loss.value_loss, "replay_value_loss", "replay-value loss forward")),
+        (trl.optimizer, "step", wrap(trl.optimizer, "step", "DreamerV3Optimizer step")),
+    ]
+    tensor_backward = torch.Tensor.backward
+
+    def backward(self, *a, **k):
+        t0 = time.perf_counter()
+        out = tensor_backward(self, *a, **k)
+        times["backward of the summed losses"].append(time.perf_counter() - t0)
+        return out
+
+    times["backward of the summed losses"] = []
+    torch.Tensor.backward = backward
+    full = []
+    try:
+        for _ in range(updates):
+            t0 = time.perf_counter()
+            trl.update()
+            full.append(time.perf_counter() - t0)
+    finally:
+        torch.Tensor.backward = tensor_backward
+        for obj, attr, own in restore:
+            if own is None:
+                delattr(obj, attr)  # back to the class method
+            else:
+                setattr(obj, attr, own)
+    print()
+    print(f"torchrl breakdown over {updates} extra full updates (median s; full update median {statistics.median(full):.3f} s):")
+    print()
+    print("| piece | median s |")
+    print("|---|---|")
+    for label, xs in times.items():  # insertion order: parents before their "of which" rows
+        print(f"| {label} | {statistics.median(xs):.3f} |" if xs else f"| {label} | not called |")
+
+
 # --------------------------------------------------------------------------- main
 def _snapshot(params):
     return [p.detach().clone() for p in params]
@@ -409,6 +479,10 @@ def main():
     )
     parser.add_argument("--no-torchrl-wm", action="store_true", help="skip the separate torchrl world-model timing")
     parser.add_argument("--torchrl-reinforce", action="store_true", help="torchrl actor: REINFORCE instead of its default")
+    parser.add_argument(
+        "--torchrl-breakdown", type=int, default=0, metavar="N",
+        help="after the table, N extra torchrl updates timed piece by piece (default 0: off)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     variants = args.ours or [("default", {})]
@@ -503,6 +577,8 @@ def main():
         print("torchrl 'world model' = a separate DreamerV3ModelLoss fwd+bwd (no optimizer step); "
               "ours = train_world_model (incl. Adam step).")
     assert all(math.isfinite(x) for xs in full.values() for x in xs)
+    if args.torchrl_breakdown:
+        torchrl_breakdown(trl, args.torchrl_breakdown)
 
 
 if __name__ == "__main__":
