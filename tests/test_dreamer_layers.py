@@ -187,3 +187,33 @@ def test_bad_arch_and_precision_are_refused_with_the_allowed_values():
         make_config("paper", precision="float16")
     assert make_config("paper").precision == "bfloat16" and make_config("tiny").precision == "float32"
     assert make_config("paper", env_name="atari-pong").precision == "float32"  # reference atari100k
+
+
+@pytest.mark.slow
+def test_compiled_update_equals_the_eager_update():
+    """``compile=true`` (torch.compile of the RSSM observe step and of one imagination step) gives
+    the eager update's losses; inductor's own RNG is switched to eager's for the comparison."""
+    import torch._inductor.config as inductor_config
+
+    shapes = {"observation": (5,)}
+    cfg = make_config("tiny", batch_size=4, batch_length=6)
+    torch.manual_seed(0)
+    eager = DreamerAgent(shapes, 2, False, cfg)
+    compiled = DreamerAgent(shapes, 2, False, cfg.replace(compile=True))
+    compiled.load_state_dict(eager.state_dict())
+    batch = _batch(4, 6, 5, 2)
+    batch["obs"].pop("pixels"), batch["obs_first"].pop("pixels")
+    old = inductor_config.fallback_random
+    inductor_config.fallback_random = True
+    try:
+        results = []
+        for agent in (eager, compiled):
+            torch.manual_seed(1)
+            metrics = {}
+            for _ in range(2):
+                metrics = agent.train_step(batch)
+            results.append(metrics)
+    finally:
+        inductor_config.fallback_random = old
+    for key in ("wm/loss", "wm/reward_loss", "actor/loss", "critic/loss"):
+        assert results[1][key] == pytest.approx(results[0][key], rel=1e-3, abs=1e-5), key

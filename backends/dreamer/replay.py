@@ -10,9 +10,9 @@ same path with the identity kernel.
 Sequences are 64-step (``batch_length``) windows of one env's *stream* of steps, which may cross
 episode boundaries (``is_init`` resets the RSSM), as the reference's chunked replay does; episodes
 shorter than a window are therefore still trained on. ``SliceSampler(traj_key="stream_id",
-strict_length=True)`` draws them uniformly. Limitation: one stream per env, so the buffer should
-hold the whole run (``replay_size`` >= steps; the paper's 1e6) - a wrapped circular buffer would let
-a window straddle the write cursor.
+strict_length=True)`` draws them uniformly. The storage is a circular buffer: once full, the
+oldest steps are overwritten and torchrl's sampler treats the write cursor as a trajectory end, so
+no window joins the newest step to the oldest (tests/test_dreamer_replay.py).
 """
 
 from __future__ import annotations

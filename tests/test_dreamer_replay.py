@@ -1,0 +1,76 @@
+"""The DreamerV3 replay (torchrl ReplayBuffer + SliceSampler + RewardSmoothing): windows are runs of
+consecutive steps of one env, also after the circular buffer wraps, and rewards in storage are the
+smoothed ones (checked against scipy)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy.ndimage import gaussian_filter1d
+from tensordict import TensorDict
+
+from dreamsmooth import RewardSmoother
+from dreamsmooth.backends.dreamer.replay import make_replay
+
+
+def _chunk(t0: int, n: int, done_at: set[int], rewards: np.ndarray) -> TensorDict:
+    """n steps with global step index t0.. as the observation; done where the index is in done_at."""
+    idx = torch.arange(t0, t0 + n)
+    done = torch.tensor([int(i) in done_at for i in idx]).unsqueeze(-1)
+    return TensorDict(
+        {
+            "observation": idx.float().unsqueeze(-1),
+            "action": torch.zeros(n, 1),
+            "is_init": torch.zeros(n, 1, dtype=torch.bool),
+            "stream_id": torch.zeros(n, dtype=torch.long),
+            "next": {
+                "observation": (idx + 1).float().unsqueeze(-1),
+                "reward": torch.as_tensor(rewards[t0 : t0 + n], dtype=torch.float32).unsqueeze(-1),
+                "done": done,
+                "terminated": done.clone(),
+                "truncated": torch.zeros(n, 1, dtype=torch.bool),
+            },
+        },
+        [n],
+    )
+
+
+@pytest.mark.parametrize("capacity", [60, 97])
+def test_windows_stay_consecutive_when_the_buffer_wraps(capacity):
+    torch.manual_seed(0)
+    B, L, chunk = 6, 8, 7
+    rb, _ = make_replay(capacity, RewardSmoother("gaussian", sigma=2.0), B, L)
+    total = 40 * chunk
+    done_at = set(range(24, total, 25))
+    rewards = np.zeros(total)
+    jumps = samples = 0
+    for c in range(40):
+        rb.extend(_chunk(c * chunk, chunk, done_at, rewards))
+        if len(rb) < L + 1:
+            continue
+        for _ in range(20):
+            obs = rb.sample()["observation"].reshape(B, L)
+            jumps += int(((obs[:, 1:] - obs[:, :-1]) != 1).sum())
+            samples += 1
+    assert len(rb) == capacity and samples > 500
+    assert jumps == 0  # no window straddles the write cursor (torchrl's SliceSampler cuts it there)
+
+
+def test_stored_rewards_are_smoothed_per_episode():
+    B, L = 2, 8
+    rb, transform = make_replay(1000, RewardSmoother("gaussian", sigma=2.0, boundary="nearest"), B, L)
+    rng = np.random.default_rng(0)
+    total = 90
+    rewards = (rng.random(total) < 0.1) * 10.0
+    done_at = {39, 89}
+    for t0 in range(0, total, 9):
+        rb.extend(_chunk(t0, 9, done_at, rewards))
+    transform.flush(rb)
+    stored = rb[: len(rb)]
+    order = stored["observation"].squeeze(-1).long().argsort()
+    smoothed = stored["next", "reward"].squeeze(-1)[order].numpy()
+    raw = stored["next", "reward_raw"].squeeze(-1)[order].numpy()
+    np.testing.assert_array_equal(raw, rewards)
+    for a, b in ((0, 40), (40, 90)):  # two episodes, smoothed independently
+        np.testing.assert_allclose(smoothed[a:b], gaussian_filter1d(rewards[a:b], 2.0, mode="nearest", truncate=4.0), atol=1e-5)
