@@ -2,7 +2,12 @@
 against this project's backend (``dreamsmooth.backends.dreamer``), on CPU.
 
     python benchmarks/dreamer_vs_torchrl.py [--size S|XS] [--threads 1] [--reps 5] \\
-        [--ours NAME:key=value,key=value ...] [--no-torchrl-wm] [--torchrl-reinforce]
+        [--ours NAME:key=value,key=value ...] [--no-torchrl-wm] [--torchrl-reinforce] \\
+        [--torchrl-breakdown N]
+
+e.g. ``--ours fp32:precision=float32 --ours bf16:precision=bfloat16,arch=2023``: values take the
+type of the config field's default (else int, float, str); an unknown key fails with
+``make_config``'s own ValueError.
 
 A "full update" is world model + imagination + actor + critic: forward, backward and optimizer step.
 Everything is built first, then each contender gets 2 warm-up updates, then the reps are interleaved
@@ -63,6 +68,18 @@ slow-critic update. Its network layers (``arch``), GRU core and compute precisio
 (the script prints the resolved ``arch`` / ``precision`` / ``gru_blocks`` / ``optimizer`` of every
 variant; whatever the working tree's defaults are at run time). The "wm" column is
 ``train_world_model`` (includes its optimizer step).
+
+Structural differences of torchrl's stack that cost time (``--torchrl-breakdown N`` times its pieces):
+  - imagination goes through ``DreamerEnv.rollout``: per imagined step a TensorDict reset/clone,
+    ``env.step`` (clone, world-model call, key select), ``step_mdp`` and the policy module call;
+  - with an entropy bonus the actor loss re-runs the actor on all H x B*T imagined states to get the
+    distribution (``actor_model.get_dist``) and, TanhNormal having no analytic entropy, estimates the
+    entropy from a fresh sample; ours reuses the imagination's distributions;
+  - the value network runs on the imagined next states inside the actor loss and again (online +
+    slow target) inside the value loss, on [H, B*T, 255]-bin two-hot tensors;
+  - the replay-value term (default weight 0.3) adds a critic pass on the posterior sequence;
+  - everything is float32: the stepper's ``mixed_precision`` autocast is CUDA-only, so the
+    ``precision=bfloat16`` variants of ours have no torchrl counterpart on CPU.
 
 Both sides draw their batch once and reuse it every update (data loading is not timed).
 """
