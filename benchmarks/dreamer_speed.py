@@ -4,13 +4,18 @@ inputs, plus the share of wall time a training loop spends in reward smoothing (
 the replay write path), optionally with ``torch.compile`` of the RSSM step.
 
     python benchmarks/dreamer_speed.py [--threads 1] [--reps 5] [--compile] [--sizes tiny S]
+        [--archs 2023 torchrl] [--precisions preset float32 bfloat16]
 
-Prints one line per case (medians over ``--reps`` updates after 2 warm-up updates).
+Prints one line per case (medians over ``--reps`` updates after 2 warm-up updates). ``preset`` is
+the preset's own precision (paper: bfloat16, tiny: float32). Cases of one size are timed
+interleaved (one update of each in turn), so their ratios are measured side by side.
+torchrl's own DreamerV3 stack is timed against ours in benchmarks/dreamer_vs_torchrl.py.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -41,20 +46,21 @@ def fake_batch(cfg, obs_shapes, action_dim):
     }
 
 
-def time_updates(cfg, obs_shapes, reps, discrete=False, action_dim=6):
-    agent = DreamerAgent(obs_shapes, action_dim, discrete, cfg)
-    batch = fake_batch(cfg, obs_shapes, action_dim)
-    wm_times, full_times = [], []
+def time_updates(cfgs, obs_shapes, reps, discrete=False, action_dim=6):
+    """Median world-model and full update seconds of each config, timed interleaved."""
+    cases = [(DreamerAgent(obs_shapes, action_dim, discrete, c), fake_batch(c, obs_shapes, action_dim)) for c in cfgs]
+    times = [([], []) for _ in cases]
     for i in range(reps + 2):
-        t0 = time.perf_counter()
-        _, starts = agent.train_world_model(batch)
-        t1 = time.perf_counter()
-        agent.train_behavior(starts)
-        t2 = time.perf_counter()
-        if i >= 2:
-            wm_times.append(t1 - t0)
-            full_times.append(t2 - t0)
-    return statistics.median(wm_times), statistics.median(full_times)
+        for (agent, batch), (wm_times, full_times) in zip(cases, times):
+            t0 = time.perf_counter()
+            _, starts = agent.train_world_model(batch)
+            t1 = time.perf_counter()
+            agent.train_behavior(starts)
+            t2 = time.perf_counter()
+            if i >= 2:
+                wm_times.append(t1 - t0)
+                full_times.append(t2 - t0)
+    return [(statistics.median(w), statistics.median(f)) for w, f in times]
 
 
 def smoothing_share(cfg, reps):
@@ -84,7 +90,7 @@ def smoothing_share(cfg, reps):
         )
         rb.extend(td)
     per_step = (time.perf_counter() - t0) / (n_chunks * chunk)
-    _, full = time_updates(cfg, {"observation": (5,)}, reps, action_dim=1)
+    ((_, full),) = time_updates([cfg], {"observation": (5,)}, reps, action_dim=1)
     per_step_train = full * cfg.updates_per_policy_step
     return per_step, per_step_train, per_step / (per_step + per_step_train)
 
@@ -96,24 +102,32 @@ def main():
     parser.add_argument("--sizes", nargs="+", default=["tiny", "S"])
     parser.add_argument("--inputs", nargs="+", default=["vector", "pixel"])
     parser.add_argument("--compile", action="store_true", help="also time with torch.compile of the RSSM step")
+    parser.add_argument("--archs", nargs="+", default=["2023", "torchrl"])
+    parser.add_argument("--precisions", nargs="+", default=["preset", "bfloat16"])
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}")
+    print(f"load average {os.getloadavg()[0]:.1f}")
     for size in args.sizes:
-        cfg = make_config("tiny") if size == "tiny" else make_config("paper", size=size)
+        base = make_config("tiny") if size == "tiny" else make_config("paper", size=size)
+        cfgs = []
+        for arch in args.archs:
+            for precision in dict.fromkeys(base.precision if p == "preset" else p for p in args.precisions):
+                for compiled in [False, True] if args.compile else [False]:
+                    cfgs.append(base.replace(arch=arch, precision=precision, compile=compiled))
         for inputs in args.inputs:
             shapes = {"observation": (24,)} if inputs == "vector" else {"pixels": (3, 64, 64)}
-            for compiled in [False, True] if args.compile else [False]:
-                c = cfg.replace(compile=compiled)
-                t_compile = time.perf_counter()
-                wm, full = time_updates(c, shapes, args.reps)
+            t_start = time.perf_counter()
+            for c, (wm, full) in zip(cfgs, time_updates(cfgs, shapes, args.reps)):
                 print(
-                    f"{size:>4} {inputs:>6} batch {c.batch_size}x{c.batch_length} compile={compiled!s:5} "
-                    f"world model {1 / wm:6.2f} upd/s ({wm:.3f} s)  full {1 / full:6.2f} upd/s ({full:.3f} s)"
-                    + (f"  [total incl. compile {time.perf_counter() - t_compile:.0f} s]" if compiled else ""),
+                    f"{size:>4} {inputs:>6} batch {c.batch_size}x{c.batch_length} arch={c.arch:7} {c.precision:8} "
+                    f"compile={c.compile!s:5} world model {1 / wm:6.2f} upd/s ({wm:.3f} s)  full {1 / full:6.2f} upd/s ({full:.3f} s)",
                     flush=True,
                 )
+            if args.compile:
+                print(f"  [{size} {inputs}: {time.perf_counter() - t_start:.0f} s incl. compilation]", flush=True)
+    print(f"load average {os.getloadavg()[0]:.1f}")
     per_step, per_step_train, share = smoothing_share(make_config("tiny"), args.reps)
     print(
         f"smoothing (gaussian sigma 3, RewardSmoothing on rb.extend): {per_step * 1e6:.0f} us/step; "
