@@ -178,3 +178,47 @@ def test_paper_preset_runs(tmp_path):
     state = torch.load(tmp_path / "checkpoint" / "state.pt", weights_only=False)
     assert state["dreamer_config"]["deter"] == 512 and state["dreamer_config"]["classes"] == 32
     assert state["dreamer_config"]["horizon"] == 333.0
+
+
+def test_several_envs_give_one_consecutive_smoothed_stream_each(tmp_path):
+    """num_envs=3: every env is its own replay stream (interleaved in storage, rebuilt by torchrl's
+    fragmented SliceSampler from stream_id/stream_step), smoothed per episode as offline, windows
+    never mix streams or skip steps; extending the run keeps the step ids unique."""
+    torch.set_num_threads(1)
+    smooth = {"kernel": "gaussian", "sigma": 2.0}
+    opts = {"obs": "vector", "actions": "continuous", "length": 40}
+    cfg = _cfg(TOY, opts, smooth, steps=150, num_envs=3, collect_chunk=10, prefill=60)
+    out = train(cfg, tmp_path)
+    assert out["env_steps"] == 150 and out["updates"] >= 3
+    cfg.steps = 300  # extend: resumes from the checkpoint, copies the buffer into a larger one
+    out = train(cfg, tmp_path)
+    assert out["env_steps"] == 300
+    dcfg = make_config("tiny", **{k: v for k, v in cfg.algo.items() if k not in ("name", "entry", "preset", "size")})
+    rb, transform = make_replay(302, RewardSmoother(**smooth), dcfg.batch_size, dcfg.batch_length, fragmented=True)
+    state = checkpoint.load(tmp_path, buffers={"replay": rb})
+    transform.load_state_dict(state["transform"])
+    transform.flush(rb)
+    stored = rb[: len(rb)]
+    assert len(rb) == 300
+    smoother = RewardSmoother(**smooth)
+    for i in range(3):
+        mine = stored[stored["stream_id"] == i]
+        order = mine["stream_step"].argsort()
+        steps = mine["stream_step"][order]
+        assert torch.equal(steps, torch.arange(100))  # each env's 100 steps once, in order
+        raw = mine["next", "reward_raw"].reshape(-1)[order].double().numpy()
+        smoothed = mine["next", "reward"].reshape(-1)[order].double().numpy()
+        first = mine["is_init"].reshape(-1)[order].numpy()
+        # episodes: 40-step toy episodes, the run resumed (a new episode) at step 50 of each env
+        starts = np.flatnonzero(first).tolist() + [100]
+        assert starts[0] == 0 and 50 in starts
+        for a, b in zip(starts[:-1], starts[1:]):
+            np.testing.assert_allclose(smoothed[a:b], smoother(raw[a:b]), atol=1e-5)
+    for _ in range(20):
+        window = rb.sample().reshape(dcfg.batch_size, dcfg.batch_length)
+        sid, step = window["stream_id"], window["stream_step"]
+        assert bool((sid == sid[:, :1]).all()) and bool((step[:, 1:] - step[:, :-1] == 1).all())
+    with pytest.raises(ValueError, match="num_envs"):
+        cfg.algo.num_envs = 2
+        cfg.steps = 400
+        train(cfg, tmp_path)

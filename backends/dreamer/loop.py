@@ -5,8 +5,10 @@ Loop: collect ``collect_chunk`` policy steps (a random policy during ``prefill``
 step) -> episode logs -> evaluation every ``eval_every`` steps -> checkpoint every
 ``checkpoint_every`` steps.
 
-Collection is a plain ``env.step`` loop (not a torchrl collector): the policy is recurrent and
-carries its RSSM state between steps, and the loop's counters must be exact for resuming.
+Collection is a plain ``env.step`` loop over ``num_envs`` envs in lockstep with one batched policy
+call per step (not a torchrl collector): the policy is recurrent and carries its RSSM state between
+steps, and the loop's counters must be exact for resuming. ``steps`` and the train ratio count
+policy steps of all envs together, as the reference does.
 
 Checkpoints (dreamsmooth.backends.common.checkpoint, atomic): agent (world model, actor, critic,
 slow critic, return-normalisation EMAs), optimisers, the replay buffer (``rb.dumps``), the smoother's
@@ -37,7 +39,7 @@ from dreamsmooth.backends.common.run_logger import RunLogger
 
 from .agent import DreamerAgent
 from .presets import make_config
-from .replay import IS_INIT, STREAM_KEY, ActionCodec, make_replay, to_batch
+from .replay import IS_INIT, STEP_KEY, STREAM_KEY, ActionCodec, make_replay, to_batch
 
 _NOT_OBS = {"reward_source", "is_init", "done", "terminated", "truncated"}
 
@@ -99,51 +101,61 @@ def model_config(cfg):
 
 
 class Collector:
-    """Steps one env with the agent's policy, keeping the RSSM state and episode bookkeeping."""
+    """Steps ``len(envs)`` envs in lockstep, one batched policy call per step, keeping the batched
+    RSSM state and per-env episode bookkeeping. Env i is replay stream i; ``stream_steps[i]`` is
+    the index its next step gets (checkpointed, so resumed runs keep the step ids unique)."""
 
     KEEP_NEXT = ("reward", "done", "terminated", "truncated", "reward_source")
 
-    def __init__(self, env, agent: DreamerAgent, codec: ActionCodec, obs_keys: list[str], smoother: RewardSmoother):
-        self.env, self.agent, self.codec, self.obs_keys, self.smoother = env, agent, codec, obs_keys, smoother
-        self.td = None
-        self.state = agent.initial_state(1)
-        self.is_first = True
-        self.ep_rewards: list[float] = []
+    def __init__(self, envs, agent: DreamerAgent, codec: ActionCodec, obs_keys: list[str], smoother: RewardSmoother, stream_steps=None):
+        self.envs, self.agent, self.codec, self.obs_keys, self.smoother = list(envs), agent, codec, obs_keys, smoother
+        n = len(self.envs)
+        self.tds = [None] * n
+        self.state = agent.initial_state(n)
+        self.is_first = [True] * n
+        self.ep_rewards: list[list[float]] = [[] for _ in range(n)]
+        self.stream_steps = [int(x) for x in stream_steps] if stream_steps is not None else [0] * n
+        self.keep = [*obs_keys, "action", IS_INIT, STREAM_KEY, STEP_KEY, *[("next", k) for k in obs_keys]]
+        self.keep += [("next", k) for k in self.KEEP_NEXT]
 
     def collect(self, n: int, random_policy: bool) -> tuple[TensorDict, list[dict]]:
-        steps, finished = [], []
+        """``n`` steps of every env: a ``[T]`` chunk for one env, ``[num_envs, T]`` for several."""
+        steps: list[list[TensorDict]] = [[] for _ in self.envs]
+        finished = []
         for _ in range(n):
-            if self.td is None:
-                self.td = self.env.reset()
-                self.is_first = True
-                self.ep_rewards = []
-            first = torch.tensor([self.is_first])
+            for i, env in enumerate(self.envs):
+                if self.tds[i] is None:
+                    self.tds[i] = env.reset()
+                    self.is_first[i] = True
+                    self.ep_rewards[i] = []
+            first = torch.tensor(self.is_first)
             if random_policy:
-                env_action = self.env.action_spec.rand()
+                env_actions = [env.action_spec.rand() for env in self.envs]
             else:
-                obs = {k: self.td.get(k).unsqueeze(0) for k in self.obs_keys}
+                obs = {k: torch.stack([td.get(k) for td in self.tds]) for k in self.obs_keys}
                 action, self.state, _ = self.agent.act(obs, first, self.state, explore=True)
-                env_action = self.codec.to_env(action[0])
-            td = self.td
-            td.set("action", env_action)
-            td.set(IS_INIT, first.reshape(1))
-            td.set(STREAM_KEY, torch.zeros((), dtype=torch.long))
-            td = self.env.step(td)
-            keep = [*self.obs_keys, "action", IS_INIT, STREAM_KEY, *[("next", k) for k in self.obs_keys]]
-            keep += [("next", k) for k in self.KEEP_NEXT]
-            steps.append(td.select(*keep, strict=False).clone())
-            reward = float(td.get(("next", "reward")).sum())
-            self.ep_rewards.append(reward)
-            self.is_first = False
-            if bool(td.get(("next", "done")).any()):
-                raw = np.asarray(self.ep_rewards, dtype=np.float64)
-                finished.append(
-                    {"return_raw": float(raw.sum()), "return_smoothed": float(np.sum(self.smoother(raw))), "length": len(raw)}
-                )
-                self.td = None
-            else:
-                self.td = step_mdp(td, exclude_action=True)
-        return torch.stack(steps, 0), finished
+                env_actions = [self.codec.to_env(a) for a in action]
+            for i, env in enumerate(self.envs):
+                td = self.tds[i]
+                td.set("action", env_actions[i])
+                td.set(IS_INIT, first[i].reshape(1))
+                td.set(STREAM_KEY, torch.tensor(i, dtype=torch.long))
+                td.set(STEP_KEY, torch.tensor(self.stream_steps[i], dtype=torch.long))
+                self.stream_steps[i] += 1
+                td = env.step(td)
+                steps[i].append(td.select(*self.keep, strict=False).clone())
+                self.ep_rewards[i].append(float(td.get(("next", "reward")).sum()))
+                self.is_first[i] = False
+                if bool(td.get(("next", "done")).any()):
+                    raw = np.asarray(self.ep_rewards[i], dtype=np.float64)
+                    finished.append(
+                        {"return_raw": float(raw.sum()), "return_smoothed": float(np.sum(self.smoother(raw))), "length": len(raw)}
+                    )
+                    self.tds[i] = None
+                else:
+                    self.tds[i] = step_mdp(td, exclude_action=True)
+        chunks = [torch.stack(s, 0) for s in steps]
+        return (chunks[0] if len(chunks) == 1 else torch.stack(chunks, 0)), finished
 
 
 @torch.no_grad()
@@ -203,7 +215,11 @@ def train(cfg, run_dir) -> dict[str, float]:
     log_every = int(_get(cfg.algo, "log_every", 0) or 0) or max(dcfg.collect_chunk, 1000)
 
     env_cfg = cfg.env
-    env = make_env(_get(env_cfg, "name"), _get(env_cfg, "options", {}), seed)
+    num_envs = int(dcfg.num_envs)
+    if num_envs < 1:
+        raise ValueError(f"algo.num_envs must be >= 1, got {num_envs}")
+    envs = [make_env(_get(env_cfg, "name"), _get(env_cfg, "options", {}), seed + i) for i in range(num_envs)]
+    env = envs[0]
     obs_shapes = obs_shapes_of(env)
     obs_keys = list(obs_shapes)
     codec = ActionCodec(env.action_spec)
@@ -212,8 +228,10 @@ def train(cfg, run_dir) -> dict[str, float]:
     smoother = RewardSmoother(**smooth_kwargs)
     # The storage is allocated at full capacity on first write (and dumped whole in checkpoints), so
     # it is never made larger than the run: min(replay_size, steps). Resume with the same `steps`.
-    capacity = max(min(int(dcfg.replay_size), total_steps), dcfg.batch_length + 1)
-    rb, transform = make_replay(capacity, smoother, dcfg.batch_size, dcfg.batch_length)
+    # (the last collection may overshoot `steps` by up to num_envs - 1 steps)
+    capacity = max(min(int(dcfg.replay_size), total_steps + num_envs - 1), dcfg.batch_length + 1)
+    fragmented = num_envs > 1
+    rb, transform = make_replay(capacity, smoother, dcfg.batch_size, dcfg.batch_length, fragmented)
     smoothing_on = smoother.name != "none"
 
     counters = {"env_steps": 0, "updates": 0, "episodes": 0, "credit": 0.0, "next_eval": eval_every, "next_ckpt": ckpt_every, "next_log": log_every}
@@ -224,7 +242,9 @@ def train(cfg, run_dir) -> dict[str, float]:
         if old_capacity == capacity:
             checkpoint.load(run_dir, buffers={"replay": rb})
         else:  # the run was extended (more steps): copy the stored steps into the larger buffer
-            old_rb, _ = make_replay(old_capacity, smoother, dcfg.batch_size, dcfg.batch_length)
+            # (a smaller old capacity was the old run's length, so that buffer never wrapped and its
+            # storage order is the write order)
+            old_rb, _ = make_replay(old_capacity, smoother, dcfg.batch_size, dcfg.batch_length, fragmented)
             checkpoint.load(run_dir, buffers={"replay": old_rb})
             if len(old_rb):
                 transform._passthrough = True
@@ -240,7 +260,14 @@ def train(cfg, run_dir) -> dict[str, float]:
         transform.flush(rb)  # the cut episode: its pending steps are written (as truncated)
     logger = RunLogger(run_dir, _get(cfg, "logger", "csv"), resume=resumed, resume_step=counters["env_steps"] if resumed else None)
 
-    collector = Collector(env, agent, codec, obs_keys, smoother)
+    # enough stored steps for one window in some stream (streams advance in lockstep; each holds
+    # back at most future_radius steps)
+    min_stored = dcfg.batch_length + 1 if num_envs == 1 else num_envs * (dcfg.batch_length + 1 + smoother.future_radius)
+    # per-stream step ids continue across resumes (checkpoints before num_envs existed: one stream)
+    stream_steps = counters.get("stream_steps", [counters["env_steps"]] * num_envs)
+    if len(stream_steps) != num_envs:
+        raise ValueError(f"the checkpoint in {run_dir} was written with num_envs={len(stream_steps)}, not {num_envs}")
+    collector = Collector(envs, agent, codec, obs_keys, smoother, stream_steps)
     eval_env = None
     upd_rows: list[dict] = []
     t_start = time.time()
@@ -249,6 +276,7 @@ def train(cfg, run_dir) -> dict[str, float]:
     last = {}
 
     def save():
+        counters["stream_steps"] = list(collector.stream_steps)
         checkpoint.save(
             run_dir,
             {
@@ -295,16 +323,17 @@ def train(cfg, run_dir) -> dict[str, float]:
         last.update(metrics)
 
     while counters["env_steps"] < total_steps:
-        n = min(dcfg.collect_chunk, total_steps - counters["env_steps"])
+        # n steps of each env; env_steps counts policy steps of all envs (the train ratio's unit)
+        n = min(dcfg.collect_chunk, -(-(total_steps - counters["env_steps"]) // num_envs))
         prefill = counters["env_steps"] < dcfg.prefill
         chunk, finished = collector.collect(n, random_policy=prefill)
         t0 = time.time()
         rb.extend(chunk)
         t_smooth += time.time() - t0
-        counters["env_steps"] += n
+        counters["env_steps"] += n * num_envs
         if not prefill or counters["env_steps"] >= dcfg.prefill:
-            counters["credit"] += n * dcfg.updates_per_policy_step
-        while counters["credit"] >= 1.0 and len(rb) >= dcfg.batch_length + 1:
+            counters["credit"] += n * num_envs * dcfg.updates_per_policy_step
+        while counters["credit"] >= 1.0 and len(rb) >= min_stored:
             batch = to_batch(rb.sample(), obs_keys, codec, dcfg.batch_size, dcfg.batch_length)
             upd_rows.append(agent.train_step(batch))
             counters["updates"] += 1

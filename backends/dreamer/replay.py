@@ -13,6 +13,12 @@ shorter than a window are therefore still trained on. ``SliceSampler(traj_key="s
 strict_length=True)`` draws them uniformly. The storage is a circular buffer: once full, the
 oldest steps are overwritten and torchrl's sampler treats the write cursor as a trajectory end, so
 no window joins the newest step to the oldest (tests/test_dreamer_replay.py).
+
+With several envs (``num_envs > 1``) a chunk is ``[num_envs, T]``: RewardSmoothing smooths each
+row as its own stream and writes the steps flat, so the streams interleave in storage;
+``fragmented=True`` makes torchrl's sampler rebuild each stream from ``stream_id`` and the
+per-stream step counter ``stream_step`` instead of storage adjacency (about 10 ms per sample at
+100k steps here, so the single-env path keeps the plain sampler).
 """
 
 from __future__ import annotations
@@ -25,13 +31,18 @@ from torchrl.data.replay_buffers import SliceSampler
 from dreamsmooth import RewardSmoother, RewardSmoothing
 
 STREAM_KEY = "stream_id"
+STEP_KEY = "stream_step"
 IS_INIT = "is_init"
 
 
-def make_replay(capacity: int, smoother: RewardSmoother, batch_size: int, batch_length: int) -> tuple[ReplayBuffer, RewardSmoothing]:
-    """The buffer and its :class:`RewardSmoothing` transform (kept for ``flush``/``state_dict``)."""
-    transform = RewardSmoothing(smoother)
-    sampler = SliceSampler(slice_len=batch_length, traj_key=STREAM_KEY, strict_length=True, cache_values=False)
+def make_replay(
+    capacity: int, smoother: RewardSmoother, batch_size: int, batch_length: int, fragmented: bool = False
+) -> tuple[ReplayBuffer, RewardSmoothing]:
+    """The buffer and its :class:`RewardSmoothing` transform (kept for ``flush``/``state_dict``).
+    ``fragmented``: streams interleave in storage (several envs), see the module docstring."""
+    transform = RewardSmoothing(smoother, layout="flat")
+    extra = dict(fragmented=True, step_key=STEP_KEY) if fragmented else {}
+    sampler = SliceSampler(slice_len=batch_length, traj_key=STREAM_KEY, strict_length=True, cache_values=False, **extra)
     rb = ReplayBuffer(
         storage=LazyTensorStorage(int(capacity)),
         sampler=sampler,
