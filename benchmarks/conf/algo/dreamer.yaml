@@ -35,7 +35,8 @@ batch_length: null
 train_ratio: null       # replayed steps (batch_size * batch_length per update) per policy step
 replay_size: null
 prefill: null           # random-policy steps before training
-collect_chunk: null     # policy steps per replay write
+collect_chunk: null     # policy steps of each env per replay write
+num_envs: null          # envs stepped in lockstep (1); steps and train_ratio count all envs' policy steps
 precision: null         # bfloat16 (paper: autocast, the reference's 16-bit compute) or float32 (tiny)
 compile: null           # torch.compile the RSSM observe step (slow to compile on CPU)
 log_every: null         # env steps between update-metric rows (default max(collect_chunk, 1000))
