@@ -185,6 +185,7 @@ def test_bad_arch_and_precision_are_refused_with_the_allowed_values():
         make_config("tiny", arch="2024")
     with pytest.raises(ValueError, match="precision must be one of"):
         make_config("paper", precision="float16")
+    assert make_config("tiny", arch=2023).arch == "2023"  # as Hydra parses algo.arch=2023
     assert make_config("paper").precision == "bfloat16" and make_config("tiny").precision == "float32"
     assert make_config("paper", env_name="atari-pong").precision == "float32"  # reference atari100k
 

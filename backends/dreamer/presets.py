@@ -216,6 +216,8 @@ def make_config(preset: str = "tiny", size: str | None = None, env_name: str | N
     for k, v in overrides.items():
         if k in ("cnn_mults", "retnorm_percentiles"):
             v = tuple(v)
+        elif k == "arch" and isinstance(v, int) and not isinstance(v, bool):
+            v = str(v)  # Hydra/YAML read `arch=2023` as an int
         conv[k] = v
     cfg = cfg.replace(**conv)
     for name, allowed in (("arch", ("2023", "torchrl")), ("precision", PRECISIONS)):
