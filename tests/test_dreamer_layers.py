@@ -218,3 +218,26 @@ def test_compiled_update_equals_the_eager_update():
         inductor_config.fallback_random = old
     for key in ("wm/loss", "wm/reward_loss", "actor/loss", "critic/loss"):
         assert results[1][key] == pytest.approx(results[0][key], rel=1e-3, abs=1e-5), key
+
+
+@pytest.mark.parametrize("arch", ["2023", "torchrl"])
+def test_rssm_clips_action_inputs_like_the_reference(arch):
+    """Reference img_step: a *= sg(clip / max(clip, |a|)) per element: an imagined action component
+    of 3 enters the GRU as 1 (the model never saw actions beyond [-1, 1]), its gradient scaled by
+    1/3; components within the clip pass unchanged."""
+    torch.manual_seed(0)
+    cfg = make_config("tiny", arch=arch)
+    rssm = RSSM(cfg, action_dim=2, embed_dim=6)
+    stoch, deter = (x.clone() for x in rssm.initial((1,)))
+    big = torch.tensor([[3.0, -0.5]], requires_grad=True)
+    clipped = torch.tensor([[1.0, -0.5]], requires_grad=True)
+    h_big = rssm._update_belief(stoch, deter, big)
+    h_clip = rssm._update_belief(stoch, deter, clipped)
+    assert torch.allclose(h_big, h_clip, atol=1e-6)
+    (g_big,) = torch.autograd.grad(h_big.sum(), big)
+    (g_clip,) = torch.autograd.grad(h_clip.sum(), clipped)
+    assert torch.allclose(g_big, g_clip * torch.tensor([[1 / 3.0, 1.0]]), atol=1e-6)
+    inside = torch.tensor([[0.7, -0.2]])
+    off = RSSM(cfg.replace(action_clip=0.0), action_dim=2, embed_dim=6)
+    off.load_state_dict(rssm.state_dict())
+    assert torch.allclose(rssm._update_belief(stoch, deter, inside), off._update_belief(stoch, deter, inside))

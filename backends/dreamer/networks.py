@@ -263,8 +263,17 @@ class RSSM(nn.Module):
         self.unimix = cfg.unimix
         self.core = (_Core2023 if check_arch(cfg) == "2023" else _CoreTorchRL)(cfg, action_dim, embed_dim)
         self.action_dim = action_dim
+        self.action_clip = float(cfg.action_clip)
         self.feat_dim = cfg.stoch * cfg.classes + cfg.deter
         self._step_fn = self._observe_step
+
+    def _update_belief(self, stoch, deter, action):
+        """The GRU step with the reference's action clip: actions beyond ``action_clip`` in
+        magnitude are scaled back to it, the scale without gradient (imagined continuous actions
+        are unsquashed normal samples; the model was trained on env actions within [-1, 1])."""
+        if self.action_clip > 0:
+            action = action * (self.action_clip / torch.clamp(action.abs(), min=self.action_clip)).detach()
+        return self.core.update_belief(stoch, deter, action)
 
     def _logits(self, flat: torch.Tensor) -> torch.Tensor:
         return flat.reshape(*flat.shape[:-1], self.stoch, self.classes)
@@ -284,7 +293,7 @@ class RSSM(nn.Module):
     def _start_deter(self, like: torch.Tensor) -> torch.Tensor:
         """h_0 = f(z_init, h_init, a=0): the belief the acting path has at a reset."""
         stoch, deter = self.core.start(self.classes)
-        return self.core.update_belief(stoch, deter, like.new_zeros(1, self.action_dim))
+        return self._update_belief(stoch, deter, like.new_zeros(1, self.action_dim))
 
     def obs_step(self, stoch, deter, action, embed, reset):
         """Acting path: belief update with the previous action, then the posterior (no prior head).
@@ -295,12 +304,12 @@ class RSSM(nn.Module):
         stoch = torch.where(r, stoch0, stoch)
         deter = torch.where(r, deter0, deter)
         action = torch.where(r, 0, action)
-        deter = self.core.update_belief(stoch, deter, action)
+        deter = self._update_belief(stoch, deter, action)
         logits = self._logits(self.core.post_logits(deter, embed))
         return self.sample(logits), deter, logits
 
     def _observe_step(self, stoch, deter, action, embed):
-        deter = self.core.update_belief(stoch, deter, action)
+        deter = self._update_belief(stoch, deter, action)
         prior_logits = self._logits(self.core.prior_logits(deter))
         post_logits = self._logits(self.core.post_logits(deter, embed))
         return prior_logits, post_logits, deter
@@ -343,7 +352,7 @@ class RSSM(nn.Module):
         return {k: torch.stack(v, 1) for k, v in out.items()}
 
     def img_step(self, stoch, deter, action):
-        deter = self.core.update_belief(stoch, deter, action)
+        deter = self._update_belief(stoch, deter, action)
         return self.sample(self._logits(self.core.prior_logits(deter))), deter
 
 

@@ -81,6 +81,7 @@ class DreamerConfig:
     cnn_mults: tuple = (1, 2, 4, 8)  # arch=torchrl: 64 -> 4x4, as the 2023 encoder (2023 arch: always doubling)
     cnn_kernel: int = 5  # arch=torchrl: its encoder needs odd kernels (2023 arch: 4x4)
     unimix: float = 0.01
+    action_clip: float = 1.0  # RSSM inputs: a * sg(clip / max(clip, |a|)) (reference; 0 = off)
     # --- world model loss
     free_bits: float = 1.0
     dyn_scale: float = 0.5
