@@ -222,3 +222,24 @@ def test_several_envs_give_one_consecutive_smoothed_stream_each(tmp_path):
         cfg.algo.num_envs = 2
         cfg.steps = 400
         train(cfg, tmp_path)
+
+
+def test_memmap_replay_runs_and_resumes_from_its_checkpoint(tmp_path):
+    """replay_storage=memmap: the buffer lives in run_dir/replay_memmap (torchrl LazyMemmapStorage);
+    a run extended from 120 to 240 steps restores it from the checkpoint, no step lost or doubled."""
+    torch.set_num_threads(1)
+    smooth = {"kernel": "gaussian", "sigma": 2.0}
+    cfg = _cfg(TOY, {"obs": "vector", "actions": "discrete", "length": 40}, smooth, steps=120, replay_storage="memmap")
+    train(cfg, tmp_path)
+    assert any((tmp_path / "replay_memmap").rglob("*.memmap"))
+    cfg.steps = 240
+    out = train(cfg, tmp_path)
+    assert out["env_steps"] == 240
+    dcfg = make_config("tiny", **{k: v for k, v in cfg.algo.items() if k not in ("name", "entry", "preset", "size")})
+    rb, transform = make_replay(240, RewardSmoother(**smooth), dcfg.batch_size, dcfg.batch_length, storage="memmap", scratch_dir=tmp_path / "check")
+    state = checkpoint.load(tmp_path, buffers={"replay": rb})
+    transform.load_state_dict(state["transform"])
+    assert len(rb) + transform.pending_steps == 240
+    assert torch.equal(rb[: len(rb)]["stream_step"].sort().values, torch.arange(len(rb)))
+    with pytest.raises(ValueError, match="replay_storage must be one of"):
+        make_replay(10, RewardSmoother("none"), 2, 4, storage="disk")

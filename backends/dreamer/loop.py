@@ -24,6 +24,7 @@ import dataclasses
 import math
 import pathlib
 import random
+import shutil
 import time
 from collections import defaultdict
 
@@ -231,7 +232,10 @@ def train(cfg, run_dir) -> dict[str, float]:
     # (the last collection may overshoot `steps` by up to num_envs - 1 steps)
     capacity = max(min(int(dcfg.replay_size), total_steps + num_envs - 1), dcfg.batch_length + 1)
     fragmented = num_envs > 1
-    rb, transform = make_replay(capacity, smoother, dcfg.batch_size, dcfg.batch_length, fragmented)
+    store = dict(storage=dcfg.replay_storage, scratch_dir=run_dir / "replay_memmap")
+    # a memmap buffer's files are scratch: what a run keeps is in its checkpoint (restored below)
+    shutil.rmtree(run_dir / "replay_memmap", ignore_errors=True)
+    rb, transform = make_replay(capacity, smoother, dcfg.batch_size, dcfg.batch_length, fragmented, **store)
     smoothing_on = smoother.name != "none"
 
     counters = {"env_steps": 0, "updates": 0, "episodes": 0, "credit": 0.0, "next_eval": eval_every, "next_ckpt": ckpt_every, "next_log": log_every}
@@ -244,7 +248,8 @@ def train(cfg, run_dir) -> dict[str, float]:
         else:  # the run was extended (more steps): copy the stored steps into the larger buffer
             # (a smaller old capacity was the old run's length, so that buffer never wrapped and its
             # storage order is the write order)
-            old_rb, _ = make_replay(old_capacity, smoother, dcfg.batch_size, dcfg.batch_length, fragmented)
+            old_store = dict(store, scratch_dir=run_dir / "replay_memmap_old")
+            old_rb, _ = make_replay(old_capacity, smoother, dcfg.batch_size, dcfg.batch_length, fragmented, **old_store)
             checkpoint.load(run_dir, buffers={"replay": old_rb})
             if len(old_rb):
                 transform._passthrough = True
@@ -252,6 +257,8 @@ def train(cfg, run_dir) -> dict[str, float]:
                     rb.extend(old_rb[: len(old_rb)])
                 finally:
                     transform._passthrough = False
+            del old_rb
+            shutil.rmtree(run_dir / "replay_memmap_old", ignore_errors=True)
         agent.load_state_dict(state["agent"])
         agent.load_optim_state_dict(state["optim"])
         transform.load_state_dict(state["transform"])

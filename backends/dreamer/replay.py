@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data import LazyMemmapStorage, LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers import SliceSampler
 
 from dreamsmooth import RewardSmoother, RewardSmoothing
@@ -35,16 +35,35 @@ STEP_KEY = "stream_step"
 IS_INIT = "is_init"
 
 
+STORAGES = ("memory", "memmap")
+
+
 def make_replay(
-    capacity: int, smoother: RewardSmoother, batch_size: int, batch_length: int, fragmented: bool = False
+    capacity: int,
+    smoother: RewardSmoother,
+    batch_size: int,
+    batch_length: int,
+    fragmented: bool = False,
+    storage: str = "memory",
+    scratch_dir=None,
 ) -> tuple[ReplayBuffer, RewardSmoothing]:
     """The buffer and its :class:`RewardSmoothing` transform (kept for ``flush``/``state_dict``).
-    ``fragmented``: streams interleave in storage (several envs), see the module docstring."""
+    ``fragmented``: streams interleave in storage (several envs), see the module docstring.
+    ``storage``: ``"memory"`` (torchrl ``LazyTensorStorage``, RAM) or ``"memmap"``
+    (``LazyMemmapStorage`` in ``scratch_dir``, on disk: a 1e6-step pixel replay does not fit in RAM)."""
+    if storage not in STORAGES:
+        raise ValueError(f"replay_storage must be one of {list(STORAGES)}, got {storage!r}")
+    if storage == "memmap" and scratch_dir is None:
+        raise ValueError("replay_storage='memmap' needs a scratch_dir")
     transform = RewardSmoothing(smoother, layout="flat")
     extra = dict(fragmented=True, step_key=STEP_KEY) if fragmented else {}
     sampler = SliceSampler(slice_len=batch_length, traj_key=STREAM_KEY, strict_length=True, cache_values=False, **extra)
     rb = ReplayBuffer(
-        storage=LazyTensorStorage(int(capacity)),
+        storage=(
+            LazyTensorStorage(int(capacity))
+            if storage == "memory"
+            else LazyMemmapStorage(int(capacity), scratch_dir=str(scratch_dir), existsok=True)
+        ),
         sampler=sampler,
         batch_size=batch_size * batch_length,
         transform=transform,
