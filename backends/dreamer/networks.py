@@ -39,9 +39,7 @@ from torchrl.modules.models.model_based import (
 
 from . import layers
 from .dists import symlog
-from .presets import DreamerConfig
-
-ARCHS = ("2023", "torchrl")
+from .presets import ARCHS, DreamerConfig
 
 
 def check_arch(cfg: DreamerConfig) -> str:
@@ -246,7 +244,7 @@ class _CoreTorchRL(nn.Module):
         return self.posterior._logits(deter, embed).float().flatten(-2)
 
     def start(self, classes: int) -> tuple[torch.Tensor, torch.Tensor]:
-        weight = self.posterior.parameters().__next__()
+        weight = next(self.posterior.parameters())
         return weight.new_zeros(1, self.flat), weight.new_zeros(1, self.deter)
 
 

@@ -65,6 +65,7 @@ PAPER_ENV_SETTINGS: dict[str, dict] = {
 
 
 PRECISIONS = ("float32", "bfloat16")
+ARCHS = ("2023", "torchrl")
 
 
 @dataclass
@@ -223,7 +224,7 @@ def make_config(preset: str = "tiny", size: str | None = None, env_name: str | N
             v = str(v)  # Hydra/YAML read `arch=2023` as an int
         conv[k] = v
     cfg = cfg.replace(**conv)
-    for name, allowed in (("arch", ("2023", "torchrl")), ("precision", PRECISIONS)):
+    for name, allowed in (("arch", ARCHS), ("precision", PRECISIONS)):
         if getattr(cfg, name) not in allowed:
             raise ValueError(f"{name} must be one of {list(allowed)}, got {getattr(cfg, name)!r}")
     return cfg
