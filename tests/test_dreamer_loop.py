@@ -16,7 +16,7 @@ from omegaconf import OmegaConf
 from dreamsmooth import RewardSmoother
 from dreamsmooth.backends.common import checkpoint
 from dreamsmooth.backends.dreamer import train
-from dreamsmooth.backends.dreamer.presets import make_config
+from dreamsmooth.backends.dreamer.loop import model_config
 from dreamsmooth.backends.dreamer.replay import make_replay
 
 TOY = "py:dreamsmooth.backends.dreamer.toy_env:make"
@@ -41,7 +41,7 @@ def _cfg(env_name, options, smooth, steps, **algo):
 
 
 def _load_buffer(run_dir, cfg):
-    dcfg = make_config(cfg.algo.preset, **{k: v for k, v in cfg.algo.items() if k not in ("name", "entry", "preset", "size")})
+    dcfg = model_config(cfg)  # what train() resolves from the same config
     rb, transform = make_replay(min(dcfg.replay_size, cfg.steps), RewardSmoother(**cfg.smooth), dcfg.batch_size, dcfg.batch_length)
     state = checkpoint.load(run_dir, buffers={"replay": rb})
     transform.load_state_dict(state["transform"])
@@ -193,7 +193,7 @@ def test_several_envs_give_one_consecutive_smoothed_stream_each(tmp_path):
     cfg.steps = 300  # extend: resumes from the checkpoint, copies the buffer into a larger one
     out = train(cfg, tmp_path)
     assert out["env_steps"] == 300
-    dcfg = make_config("tiny", **{k: v for k, v in cfg.algo.items() if k not in ("name", "entry", "preset", "size")})
+    dcfg = model_config(cfg)  # what train() resolves from the same config
     rb, transform = make_replay(302, RewardSmoother(**smooth), dcfg.batch_size, dcfg.batch_length, fragmented=True)
     state = checkpoint.load(tmp_path, buffers={"replay": rb})
     transform.load_state_dict(state["transform"])
@@ -235,7 +235,7 @@ def test_memmap_replay_runs_and_resumes_from_its_checkpoint(tmp_path):
     cfg.steps = 240
     out = train(cfg, tmp_path)
     assert out["env_steps"] == 240
-    dcfg = make_config("tiny", **{k: v for k, v in cfg.algo.items() if k not in ("name", "entry", "preset", "size")})
+    dcfg = model_config(cfg)  # what train() resolves from the same config
     rb, transform = make_replay(240, RewardSmoother(**smooth), dcfg.batch_size, dcfg.batch_length, storage="memmap", scratch_dir=tmp_path / "check")
     state = checkpoint.load(tmp_path, buffers={"replay": rb})
     transform.load_state_dict(state["transform"])
