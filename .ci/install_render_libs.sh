@@ -36,3 +36,5 @@ echo "install_render_libs: installing ${missing[*]}"
 # ${SUDO[@]+...}: an empty array is "unbound" under set -u in bash < 4.4
 ${SUDO[@]+"${SUDO[@]}"} env DEBIAN_FRONTEND=noninteractive apt-get update -qq
 ${SUDO[@]+"${SUDO[@]}"} env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}"
+# Drop the downloaded .deb files: the disk may be nearly full and the test install is large.
+${SUDO[@]+"${SUDO[@]}"} apt-get clean
