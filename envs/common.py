@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import importlib
 from typing import Sequence
 
@@ -47,6 +48,57 @@ def require(module: str, env_name: str):
             f"environment {env_name!r} needs the Python package {module!r}, which "
             f"could not be imported ({err}). Install the environment extra: {EXTRA_HINT}"
         ) from err
+
+
+@functools.cache
+def state_pixels_wrapper(gym):
+    """The ``gym.Wrapper`` base of the MuJoCo families that offer state, pixels or both.
+
+    Turns the env's observation into a dict: "observation" float32 [``state_dim``] (from
+    :meth:`state`, a subclass's hook) unless ``pixels`` is set without ``with_state``, and
+    "pixels" uint8 [size, size, 3] (HWC, from :meth:`image`; :func:`gym_to_torchrl` permutes it
+    to CHW) when ``pixels``. ``gym`` is the imported gymnasium module (imported lazily, so that
+    the family's extra stays optional).
+    """
+
+    class StatePixelsObservations(gym.Wrapper):
+        state_dim: int
+
+        def __init__(self, env, *, pixels: bool, with_state: bool, size: int):
+            super().__init__(env)
+            self._pixels, self._state = pixels, (not pixels) or with_state
+            spaces = {}
+            if self._state:
+                spaces["observation"] = gym.spaces.Box(-np.inf, np.inf, (self.state_dim,), np.float32)
+            if self._pixels:
+                spaces["pixels"] = gym.spaces.Box(0, 255, (size, size, 3), np.uint8)
+            self.observation_space = gym.spaces.Dict(spaces)
+
+        def state(self, obs) -> np.ndarray:
+            """The flat float32 [state_dim] state vector of the env's observation ``obs``."""
+            raise NotImplementedError
+
+        def image(self) -> np.ndarray:
+            """The current frame, uint8 [size, size, 3]."""
+            return self.env.render()
+
+        def _convert(self, obs) -> dict:
+            out = {}
+            if self._state:
+                out["observation"] = self.state(obs)
+            if self._pixels:
+                out["pixels"] = np.ascontiguousarray(self.image())
+            return out
+
+        def reset(self, **kwargs):
+            obs, info = self.env.reset(**kwargs)
+            return self._convert(obs), info
+
+        def step(self, action):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            return self._convert(obs), reward, terminated, truncated, info
+
+    return StatePixelsObservations
 
 
 def int_spec() -> Unbounded:

@@ -30,7 +30,7 @@ import os
 import numpy as np
 import torch
 
-from .common import flat_float32, gym_to_torchrl, require
+from .common import flat_float32, gym_to_torchrl, require, state_pixels_wrapper
 from .rendering import apply_fast_render
 
 # Goal orientations (w, x, y, z) of the paper's code: rotations about z only.
@@ -125,34 +125,16 @@ def _goal_sequence_env_class():
             )
             return info
 
-    class Observations(gym.Wrapper):
-        """Dict observation -> "observation" (float32) and/or "pixels" (HWC uint8)."""
+    class Observations(state_pixels_wrapper(gym)):
+        """State: Gymnasium-Robotics' observation (61) + the current goal pose (7)."""
 
-        def __init__(self, env, *, pixels: bool, with_state: bool, size: int):
-            super().__init__(env)
-            self._pixels, self._state = pixels, (not pixels) or with_state
-            spaces = {}
-            if self._state:
-                spaces["observation"] = gym.spaces.Box(-np.inf, np.inf, (68,), np.float32)
-            if self._pixels:
-                spaces["pixels"] = gym.spaces.Box(0, 255, (size, size, 3), np.uint8)
-            self.observation_space = gym.spaces.Dict(spaces)
+        state_dim = 68
 
-        def _convert(self, obs):
-            out = {}
-            if self._state:
-                out["observation"] = flat_float32([obs["observation"], obs["desired_goal"]])
-            if self._pixels:
-                out["pixels"] = np.ascontiguousarray(self.env.unwrapped.render())
-            return out
+        def state(self, obs):
+            return flat_float32([obs["observation"], obs["desired_goal"]])
 
-        def reset(self, **kwargs):
-            obs, info = self.env.reset(**kwargs)
-            return self._convert(obs), info
-
-        def step(self, action):
-            obs, reward, terminated, truncated, info = self.env.step(action)
-            return self._convert(obs), reward, terminated, truncated, info
+        def image(self):
+            return self.env.unwrapped.render()
 
     return GoalSequenceBlock, Observations
 

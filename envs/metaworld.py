@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .common import UnknownEnvironmentError, flat_float32, gym_to_torchrl, require
+from .common import UnknownEnvironmentError, flat_float32, gym_to_torchrl, require, state_pixels_wrapper
 from .rendering import apply_fast_render
 
 EPISODE_STEPS = 500
@@ -57,26 +57,22 @@ def parse(name: str) -> tuple[str, bool]:
 def _wrapper_class():
     gym = require("gymnasium", "metaworld")
 
-    class Observations(gym.Wrapper):
-        def __init__(self, env, *, pixels, with_state, size, sparse, flip):
-            super().__init__(env)
-            self._pixels, self._state = pixels, (not pixels) or with_state
-            self._sparse, self._flip = sparse, flip
-            spaces = {}
-            if self._state:
-                spaces["observation"] = gym.spaces.Box(-np.inf, np.inf, (39,), np.float32)
-            if self._pixels:
-                spaces["pixels"] = gym.spaces.Box(0, 255, (size, size, 3), np.uint8)
-            self.observation_space = gym.spaces.Dict(spaces)
+    class Observations(state_pixels_wrapper(gym)):
+        """Meta-World's 39-d observation; renders flipped upright (``flip``); ``sparse``: the
+        success indicator as the reward."""
 
-        def _convert(self, obs):
-            out = {}
-            if self._state:
-                out["observation"] = flat_float32([obs])
-            if self._pixels:
-                img = self.env.render()
-                out["pixels"] = np.ascontiguousarray(img[::-1] if self._flip else img)
-            return out
+        state_dim = 39
+
+        def __init__(self, env, *, pixels, with_state, size, sparse, flip):
+            super().__init__(env, pixels=pixels, with_state=with_state, size=size)
+            self._sparse, self._flip = sparse, flip
+
+        def state(self, obs):
+            return flat_float32([obs])
+
+        def image(self):
+            img = self.env.render()
+            return img[::-1] if self._flip else img
 
         @staticmethod
         def _info(success: bool):

@@ -197,8 +197,11 @@ def test_paper_preset_values():
     assert make_config("paper", env_name="hand-pixel").deter == 2048
     assert make_config("paper", env_name="hand-pixel").train_ratio == 64
     assert make_config("paper", size="XL").units == 1024
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="not_a_setting"):
         make_config("paper", not_a_setting=1)
+    for preset in ("paper", "tiny"):
+        with pytest.raises(ValueError, match="size must be one of .*'XL'.*got 'XXL'"):
+            make_config(preset, size="XXL")
 
 
 def _vector_batch(B, T, D, A, pixels=None):

@@ -206,6 +206,8 @@ def make_config(preset: str = "tiny", size: str | None = None, env_name: str | N
             cfg = cfg.replace(precision=env_settings["precision"])
     elif preset == "tiny":
         if size not in (None, "tiny"):
+            if size not in SIZES:
+                raise ValueError(f"size must be one of {['tiny', *SIZES]}, got {size!r}")
             cfg = cfg.replace(**SIZES[size])  # tiny training settings at a paper size (benchmarks)
             cfg = cfg.replace(**{k: v for k, v in TINY_OVERRIDES.items() if k not in SIZES[size] and k not in ("stoch", "classes")})
         else:
