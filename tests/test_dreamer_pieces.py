@@ -329,6 +329,57 @@ def test_rssm_encodes_first_observation_and_keeps_first_action(arch):
     assert torch.allclose(run(a1), run(a2))
 
 
+@pytest.mark.parametrize("arch", ["2023", "torchrl"])
+def test_observe_equals_the_step_by_step_filter(arch):
+    """RSSM.observe computes the prior logits after its loop, batched; the filter written out step
+    by step as the reference's scan (belief update, prior and posterior at every step, posterior
+    sample fed back) gives the same states, logits and gradients."""
+    torch.manual_seed(0)
+    cfg = make_config("tiny", arch=arch)
+    rssm = RSSM(cfg, action_dim=2, embed_dim=6)
+    B, T = 3, 7
+    embed, embed_first = torch.randn(B, T, 6, requires_grad=True), torch.randn(B, T, 6)
+    action = torch.rand(B, T, 2) * 2 - 1
+    first = torch.zeros(B, T, dtype=torch.bool)
+    first[:, 0] = True
+    first[1, 4] = True
+
+    def reference():
+        stoch, deter = rssm.initial((B,))
+        h0 = rssm._start_deter(deter).expand(B, -1)
+        out = {"stoch": [], "deter": [], "prior_logits": [], "post_logits": []}
+        for t in range(T):
+            z0 = rssm.sample(rssm._logits(rssm.core.post_logits(h0, embed_first[:, t])))
+            m = first[:, t, None]
+            stoch, deter = torch.where(m, z0, stoch), torch.where(m, h0, deter)
+            deter = rssm._update_belief(stoch, deter, action[:, t])
+            out["prior_logits"].append(rssm._logits(rssm.core.prior_logits(deter)))
+            out["post_logits"].append(rssm._logits(rssm.core.post_logits(deter, embed[:, t])))
+            stoch = rssm.sample(out["post_logits"][-1])
+            out["stoch"].append(stoch)
+            out["deter"].append(deter)
+        return {k: torch.stack(v, 1) for k, v in out.items()}
+
+    # the reference draws a z0 sample at every step, observe only where a step is first: same
+    # samples only if the RNG is not consumed by the z0 draws, so compare on straight-through modes
+    def straight_through_mode(logits):
+        probs = logits.softmax(-1)
+        hard = torch.nn.functional.one_hot(logits.argmax(-1), logits.shape[-1]).float()
+        return (hard + probs - probs.detach()).flatten(-2)
+
+    sample, rssm.sample = rssm.sample, straight_through_mode
+    try:
+        got, want = rssm.observe(embed, action, first, embed_first), reference()
+        for k in want:
+            torch.testing.assert_close(got[k], want[k], rtol=1e-5, atol=1e-5)
+        g_got = torch.autograd.grad(got["prior_logits"].square().sum(), embed)[0]
+        g_want = torch.autograd.grad(want["prior_logits"].square().sum(), embed)[0]
+        torch.testing.assert_close(g_got, g_want, rtol=1e-5, atol=1e-6)
+        assert g_got.abs().sum() > 0
+    finally:
+        rssm.sample = sample
+
+
 # ----------------------------------------------------------------------------- behaviour
 def test_backprop_actor_update_changes_only_the_actor():
     torch.manual_seed(0)
