@@ -15,6 +15,7 @@ from omegaconf import OmegaConf
 
 from dreamsmooth import RewardSmoother
 from dreamsmooth.backends.common import checkpoint
+from dreamsmooth.backends.common.replay_log import ReplayLog
 from dreamsmooth.backends.dreamer import train
 from dreamsmooth.backends.dreamer.loop import model_config
 from dreamsmooth.backends.dreamer.replay import make_replay
@@ -43,7 +44,7 @@ def _cfg(env_name, options, smooth, steps, **algo):
 def _load_buffer(run_dir, cfg):
     dcfg = model_config(cfg)  # what train() resolves from the same config
     rb, transform = make_replay(min(dcfg.replay_size, cfg.steps), RewardSmoother(**cfg.smooth), dcfg.batch_size, dcfg.batch_length)
-    state = checkpoint.load(run_dir, buffers={"replay": rb})
+    state = checkpoint.load(run_dir, buffers={"replay": ReplayLog(rb, run_dir / "replay_log")})
     transform.load_state_dict(state["transform"])
     return state, rb, transform
 
@@ -190,12 +191,12 @@ def test_several_envs_give_one_consecutive_smoothed_stream_each(tmp_path):
     cfg = _cfg(TOY, opts, smooth, steps=150, num_envs=3, collect_chunk=10, prefill=60)
     out = train(cfg, tmp_path)
     assert out["env_steps"] == 150 and out["updates"] >= 3
-    cfg.steps = 300  # extend: resumes from the checkpoint, copies the buffer into a larger one
+    cfg.steps = 300  # extend: resumes from the checkpoint, refills a larger buffer from the replay log
     out = train(cfg, tmp_path)
     assert out["env_steps"] == 300
     dcfg = model_config(cfg)  # what train() resolves from the same config
     rb, transform = make_replay(302, RewardSmoother(**smooth), dcfg.batch_size, dcfg.batch_length, fragmented=True)
-    state = checkpoint.load(tmp_path, buffers={"replay": rb})
+    state = checkpoint.load(tmp_path, buffers={"replay": ReplayLog(rb, tmp_path / "replay_log")})
     transform.load_state_dict(state["transform"])
     transform.flush(rb)
     stored = rb[: len(rb)]
@@ -237,7 +238,7 @@ def test_memmap_replay_runs_and_resumes_from_its_checkpoint(tmp_path):
     assert out["env_steps"] == 240
     dcfg = model_config(cfg)  # what train() resolves from the same config
     rb, transform = make_replay(240, RewardSmoother(**smooth), dcfg.batch_size, dcfg.batch_length, storage="memmap", scratch_dir=tmp_path / "check")
-    state = checkpoint.load(tmp_path, buffers={"replay": rb})
+    state = checkpoint.load(tmp_path, buffers={"replay": ReplayLog(rb, tmp_path / "replay_log")})
     transform.load_state_dict(state["transform"])
     assert len(rb) + transform.pending_steps == 240
     assert torch.equal(rb[: len(rb)]["stream_step"].sort().values, torch.arange(len(rb)))

@@ -11,8 +11,9 @@ steps, and the loop's counters must be exact for resuming. ``steps`` and the tra
 policy steps of all envs together, as the reference does.
 
 Checkpoints (dreamsmooth.backends.common.checkpoint, atomic): agent (world model, actor, critic,
-slow critic, return-normalisation EMAs), optimisers, the replay buffer (``rb.dumps``), the smoother's
-pending steps (``RewardSmoothing.state_dict()``), counters and RNG states. A resumed run restores
+slow critic, return-normalisation EMAs), optimisers, the replay buffer (incrementally: each
+checkpoint appends the steps stored since the previous one to ``run_dir/replay_log``,
+:class:`~dreamsmooth.backends.common.replay_log.ReplayLog`), the smoother's pending steps (``RewardSmoothing.state_dict()``), counters and RNG states. A resumed run restores
 them, writes the pending steps of the episode that was cut (as truncated: the env cannot be
 restored, so a new episode starts) and continues from the checkpoint's env step: steps collected
 after the last checkpoint were never stored and are collected again, none twice.
@@ -35,6 +36,7 @@ from torchrl.envs.utils import step_mdp
 
 from dreamsmooth import RewardSmoother
 from dreamsmooth.backends.common import checkpoint, diagnostics
+from dreamsmooth.backends.common.replay_log import ReplayLog
 from dreamsmooth.backends.common.config import cfg_get as _get
 from dreamsmooth.backends.common.run_logger import RunLogger
 
@@ -227,7 +229,7 @@ def train(cfg, run_dir) -> dict[str, float]:
     agent = DreamerAgent(obs_shapes, codec.dim, codec.discrete, dcfg)
     smooth_kwargs = dict(_get(cfg, "smooth", {}) or {"kernel": "none"})
     smoother = RewardSmoother(**smooth_kwargs)
-    # The storage is allocated at full capacity on first write (and dumped whole in checkpoints), so
+    # The storage is allocated at full capacity on first write, so
     # it is never made larger than the run: min(replay_size, steps). Resume with the same `steps`.
     # (the last collection may overshoot `steps` by up to num_envs - 1 steps)
     capacity = max(min(int(dcfg.replay_size), total_steps + num_envs - 1), dcfg.batch_length + 1)
@@ -241,24 +243,13 @@ def train(cfg, run_dir) -> dict[str, float]:
     counters = {"env_steps": 0, "updates": 0, "episodes": 0, "credit": 0.0, "next_eval": eval_every, "next_ckpt": ckpt_every, "next_log": log_every}
     state = checkpoint.load(run_dir, map_location="cpu")
     resumed = state is not None
+    if not resumed:  # segments of an earlier run in this directory that left no checkpoint
+        shutil.rmtree(run_dir / "replay_log", ignore_errors=True)
+    # checkpoints write only the steps stored since the previous one (a run extended to more
+    # steps gets its stored steps back in a larger buffer)
+    replay_log = ReplayLog(rb, run_dir / "replay_log")
     if resumed:
-        old_capacity = int(state.get("capacity", capacity))
-        if old_capacity == capacity:
-            checkpoint.load(run_dir, buffers={"replay": rb})
-        else:  # the run was extended (more steps): copy the stored steps into the larger buffer
-            # (a smaller old capacity was the old run's length, so that buffer never wrapped and its
-            # storage order is the write order)
-            old_store = dict(store, scratch_dir=run_dir / "replay_memmap_old")
-            old_rb, _ = make_replay(old_capacity, smoother, dcfg.batch_size, dcfg.batch_length, fragmented, **old_store)
-            checkpoint.load(run_dir, buffers={"replay": old_rb})
-            if len(old_rb):
-                transform._passthrough = True
-                try:
-                    rb.extend(old_rb[: len(old_rb)])
-                finally:
-                    transform._passthrough = False
-            del old_rb
-            shutil.rmtree(run_dir / "replay_memmap_old", ignore_errors=True)
+        checkpoint.load(run_dir, buffers={"replay": replay_log})
         agent.load_state_dict(state["agent"])
         agent.load_optim_state_dict(state["optim"])
         transform.load_state_dict(state["transform"])
@@ -296,8 +287,9 @@ def train(cfg, run_dir) -> dict[str, float]:
                 "rng": checkpoint.rng_state(),
                 "dreamer_config": dataclasses.asdict(dcfg),
             },
-            buffers={"replay": rb},
+            buffers={"replay": replay_log},
         )
+        replay_log.prune()
 
     def run_eval():
         nonlocal eval_env

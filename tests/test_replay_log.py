@@ -1,0 +1,169 @@
+"""Incremental replay checkpoints (dreamsmooth.backends.common.replay_log): a checkpoint writes only
+the steps stored since the previous one, and a restored buffer equals the buffer that was saved
+(storage, write cursor, write count, and what it samples) also after the circular buffer wrapped,
+after a save that crashed before its checkpoint was swapped in, and into a larger buffer."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy.ndimage import gaussian_filter1d
+from tensordict import TensorDict
+
+from dreamsmooth import RewardSmoother
+from dreamsmooth.backends.common import checkpoint
+from dreamsmooth.backends.common.replay_log import ReplayLog
+from dreamsmooth.backends.dreamer.replay import make_replay
+
+EPISODE = 50
+SIGMA = 2.0
+
+
+def _chunk(g0: int, n: int) -> TensorDict:
+    """Steps with global indices g0 .. g0 + n - 1 (the index is the observation), 50-step episodes,
+    a reward of 1 every 7th step."""
+    g = torch.arange(g0, g0 + n)
+    last = (g % EPISODE == EPISODE - 1).unsqueeze(-1)
+    return TensorDict(
+        {
+            "observation": g.float().unsqueeze(-1),
+            "pixels": (g % 256).to(torch.uint8).reshape(n, 1, 1, 1).expand(n, 3, 16, 16).clone(),
+            "action": torch.zeros(n, 1),
+            "is_init": (g % EPISODE == 0).unsqueeze(-1),
+            "stream_id": torch.zeros(n, dtype=torch.long),
+            "next": {
+                "observation": (g + 1).float().unsqueeze(-1),
+                "pixels": ((g + 1) % 256).to(torch.uint8).reshape(n, 1, 1, 1).expand(n, 3, 16, 16).clone(),
+                "reward": (g % 7 == 0).float().unsqueeze(-1),
+                "done": last,
+                "terminated": torch.zeros(n, 1, dtype=torch.bool),
+                "truncated": last.clone(),
+            },
+        },
+        [n],
+    )
+
+
+def _buffer(capacity: int):
+    rb, transform = make_replay(capacity, RewardSmoother("gaussian", sigma=SIGMA), 4, 8)
+    return rb, transform
+
+
+def _run(run_dir, capacity: int, chunks: int, chunk: int = 37):
+    """Write `chunks` chunks, checkpoint (and prune) after each; returns buffer, log, bytes per save."""
+    rb, transform = _buffer(capacity)
+    log = ReplayLog(rb, run_dir / "replay_log")
+    sizes = []
+    for c in range(chunks):
+        rb.extend(_chunk(c * chunk, chunk))
+        before = sum(p.stat().st_size for p in log.directory.iterdir())
+        checkpoint.save(run_dir, {"step": (c + 1) * chunk, "transform": transform.state_dict()}, buffers={"replay": log})
+        sizes.append(sum(p.stat().st_size for p in log.directory.iterdir()) - before)
+        log.prune()
+    return rb, transform, log, sizes
+
+
+def _restore(run_dir, capacity: int):
+    rb, transform = _buffer(capacity)
+    log = ReplayLog(rb, run_dir / "replay_log")
+    state = checkpoint.load(run_dir, buffers={"replay": log})
+    transform.load_state_dict(state["transform"])
+    return rb, transform, log, state
+
+
+def _all(rb) -> TensorDict:
+    return rb.storage.get(torch.arange(len(rb)))
+
+
+@pytest.mark.parametrize("capacity,chunks", [(500, 10), (120, 10)], ids=["not-wrapped", "wrapped-3x"])
+def test_restored_buffer_equals_the_saved_one(tmp_path, capacity, chunks):
+    rb, _, _, _ = _run(tmp_path, capacity, chunks)
+    rb2, _, _, state = _restore(tmp_path, capacity)
+    assert state["step"] == chunks * 37
+    assert len(rb2) == len(rb) and len(rb) == min(capacity, rb._writer._write_count)
+    assert (_all(rb2) == _all(rb)).all()
+    assert rb2._writer._cursor == rb._writer._cursor and rb2._writer._write_count == rb._writer._write_count
+    torch.manual_seed(3)
+    s1 = rb.sample()
+    torch.manual_seed(3)
+    s2 = rb2.sample()
+    assert (s1 == s2).all()
+    # the stored rewards are the smoothed ones, not smoothed a second time on restore: scipy's
+    # filter per episode (reflect mode at the episode's ends is not the smoother's boundary rule,
+    # so compare the interior, more than 4 sigma from either end)
+    stored = _all(rb2)
+    g = stored["observation"].reshape(-1).long()
+    r = stored["next", "reward"].reshape(-1)
+    for ep in sorted(set((g // EPISODE).tolist()))[1:-1]:
+        idx = torch.nonzero(g // EPISODE == ep).reshape(-1)
+        if len(idx) < EPISODE:
+            continue
+        raw = ((torch.arange(ep * EPISODE, (ep + 1) * EPISODE) % 7) == 0).double().numpy()
+        ref = gaussian_filter1d(raw, SIGMA, mode="constant", truncate=4.0)
+        order = torch.argsort(g[idx])
+        np.testing.assert_allclose(r[idx][order].numpy()[10:-10], ref[10:-10], atol=1e-5)
+
+
+def test_a_checkpoint_writes_only_the_new_steps(tmp_path):
+    capacity, chunks = 400, 8
+    rb, _, log, sizes = _run(tmp_path, capacity, chunks)
+    # every save after the first writes about one chunk (37 steps), not the whole buffer
+    per_step = sizes[-1] / 37
+    assert all(abs(s - 37 * per_step) < 0.2 * 37 * per_step for s in sizes[1:])
+    assert sizes[-1] < 0.2 * per_step * len(rb)
+    # torchrl's own dump of the same buffer grows with the buffer
+    dump = tmp_path / "dump"
+    rb.dumps(str(dump))
+    full = sum(p.stat().st_size for p in dump.rglob("*") if p.is_file())
+    assert full > 4 * sizes[-1]
+
+
+def test_prune_keeps_only_what_the_buffer_still_holds(tmp_path):
+    capacity = 120
+    rb, _, log, _ = _run(tmp_path, capacity, 12)
+    written = rb._writer._write_count
+    kept = sorted(p.name for p in log.directory.iterdir())
+    firsts_ends = [tuple(int(x) for x in n[4:-3].split("_")) for n in kept]
+    assert all(end > written - capacity for _, end in firsts_ends)  # none fully overwritten
+    assert min(first for first, _ in firsts_ends) <= written - capacity  # but the oldest held step is kept
+
+
+def test_a_save_that_crashed_before_its_swap_is_ignored(tmp_path):
+    """The segment of a save that died after writing it but before its checkpoint was swapped in
+    is not restored (the old checkpoint does not list it) and is deleted."""
+    capacity = 300
+    rb, transform, log, _ = _run(tmp_path, capacity, 4)
+    saved = _all(rb).clone()
+    rb.extend(_chunk(4 * 37, 37))
+    log.dumps(tmp_path / "checkpoint.tmp" / "buffer_replay")  # crash: no swap
+    orphan = sorted(log.directory.iterdir())[-1]
+    rb2, transform2, log2, state = _restore(tmp_path, capacity)
+    assert state["step"] == 4 * 37
+    assert not orphan.exists()
+    assert (_all(rb2) == saved).all()
+    # the run goes on from there: the next save writes those steps again, once
+    rb2.extend(_chunk(4 * 37, 37))
+    checkpoint.save(tmp_path, {"step": 5 * 37, "transform": transform2.state_dict()}, buffers={"replay": log2})
+    rb3, _, _, _ = _restore(tmp_path, capacity)
+    g = _all(rb3)["observation"].reshape(-1)
+    assert torch.equal(g, torch.arange(len(g)).float())  # every step once, in order
+
+
+def test_restore_into_a_larger_buffer(tmp_path):
+    """A run extended to more steps gets a larger buffer: the saved steps go to its first slots in
+    write order, also when the smaller buffer had wrapped."""
+    rb, _, _, _ = _run(tmp_path, 120, 6)
+    rb2, _, log2, _ = _restore(tmp_path, 1000)
+    assert len(rb2) == len(rb) == 120
+    g = _all(rb2)["observation"].reshape(-1)
+    written = rb._writer._write_count
+    assert torch.equal(g, torch.arange(written - 120, written).float())
+    rb2.extend(_chunk(6 * 37, 37))  # and saving/restoring it again keeps the order
+    checkpoint.save(tmp_path, {"step": 7 * 37, "transform": {}}, buffers={"replay": log2})
+    rb3, _ = _buffer(1000)
+    checkpoint.load(tmp_path, buffers={"replay": ReplayLog(rb3, tmp_path / "replay_log")})
+    assert (_all(rb3) == _all(rb2)).all()
+    with pytest.raises(ValueError, match="capacity >= 1000"):
+        rb4, _ = _buffer(100)
+        checkpoint.load(tmp_path, buffers={"replay": ReplayLog(rb4, tmp_path / "replay_log")})
