@@ -1,4 +1,4 @@
-"""Replay for TD-MPC (dreamsmooth.backends.tdmpc.replay): smoothing on write, slices, growth."""
+"""Replay for TD-MPC (dreamsmooth.backends.tdmpc.replay): smoothing on write, slices."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ from tensordict import TensorDict
 
 from dreamsmooth import RewardSmoother, RewardSmoothing
 from dreamsmooth.backends.tdmpc.replay import (
-    TRAJ_KEY, grow, make_replay, offset_traj_ids, prepare_sample, select_for_storage,
-    stored_in_order)
+    TRAJ_KEY, make_replay, offset_traj_ids, prepare_sample, select_for_storage)
 
 
 def steps(T, traj, start=0, done_at=None, terminated_at=None):
@@ -78,15 +77,3 @@ def test_offset_traj_ids():
     assert (td[TRAJ_KEY] == 13).all()
 
 
-def test_stored_in_order_after_wrap_and_grow():
-    smoothing = RewardSmoothing(RewardSmoother("none"))
-    rb = make_replay(10, horizon=2, batch_size=2, smoothing=smoothing)
-    rb.extend(select_for_storage(steps(15, traj=0), "observation"))
-    assert len(rb) == 10
-    order = stored_in_order(rb)["observation"][:, 0]
-    torch.testing.assert_close(order, torch.arange(5, 15, dtype=torch.float32))
-    big = grow(rb, 40, horizon=2, batch_size=2, smoothing=smoothing)
-    assert big.storage.max_size == 40 and len(big) == 10
-    torch.testing.assert_close(big.storage[:10]["observation"][:, 0], order)
-    big.extend(select_for_storage(steps(3, traj=0, start=15), "observation"))
-    assert len(big) == 13

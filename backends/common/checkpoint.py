@@ -40,7 +40,8 @@ def _buffer_dir(ckpt: pathlib.Path, name: str) -> pathlib.Path:
 
 def save(run_dir, state: dict, buffers: Mapping | None = None) -> pathlib.Path:
     """Save ``state`` (anything ``torch.save`` takes) and ``buffers`` (name -> object with
-    ``dumps(path)``, e.g. a torchrl ReplayBuffer) atomically as the run's checkpoint."""
+    ``dumps(path)``: a torchrl ReplayBuffer, or a :class:`~.replay_log.ReplayLog`, which writes
+    only the steps stored since its previous save) atomically as the run's checkpoint."""
     run_dir = pathlib.Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     final = checkpoint_dir(run_dir)

@@ -46,31 +46,6 @@ def make_replay(capacity: int, horizon: int, batch_size: int,
                         transform=smoothing, batch_size=batch_size * horizon)
 
 
-def stored_in_order(rb: ReplayBuffer) -> TensorDictBase | None:
-    """The stored steps, oldest first (unrolls the ring after the buffer has wrapped)."""
-    n = len(rb)
-    if n == 0:
-        return None
-    data = rb.storage[:n]
-    if n == rb.storage.max_size:
-        cursor = int(rb._writer._cursor) % n  # torchrl's RoundRobinWriter: next write position
-        if cursor:
-            data = torch.cat([data[cursor:], data[:cursor]], 0)
-    return data
-
-
-def grow(rb: ReplayBuffer, capacity: int, horizon: int, batch_size: int,
-         smoothing: RewardSmoothing) -> ReplayBuffer:
-    """A larger buffer holding ``rb``'s steps in write order (when a run's budget is raised).
-    The steps are copied past the smoothing transform (they are smoothed already)."""
-    new = make_replay(capacity, horizon, batch_size, None)
-    data = stored_in_order(rb)
-    if data is not None:
-        new.extend(data)
-    new.append_transform(smoothing)
-    return new
-
-
 def select_for_storage(batch: TensorDictBase, obs_key: str) -> TensorDictBase:
     """Flat ``[N]`` steps with the keys the learner needs (``obs_key`` = observation/pixels)."""
     keys = [obs_key, ("next", obs_key)] + _KEEP

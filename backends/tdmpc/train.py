@@ -9,7 +9,8 @@ checkpoints.
 
 Checkpoints (``dreamsmooth.backends.common.checkpoint``, atomic) hold the networks, both
 optimizers and the stepper's update count, the policy's running value scale, the replay buffer
-(``rb.dumps``), the RewardSmoothing transform's pending steps, counters (env steps, updates,
+(incrementally: the steps stored since the previous checkpoint, ``run_dir/replay_log``, see
+:mod:`dreamsmooth.backends.common.replay_log`), the RewardSmoothing transform's pending steps, counters (env steps, updates,
 fractional update debt, next eval/checkpoint, trajectory-id offset) and the RNG states. They
 are taken at collector-batch boundaries, so every env step counted is in the buffer or pending
 in the transform. After a kill the run restarts from the last checkpoint: the env starts a new
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import pathlib
 import random
+import shutil
 import time
 import warnings
 from typing import Any, Callable
@@ -31,6 +33,7 @@ from torchrl.collectors import Collector
 
 from dreamsmooth import RewardSmoother, RewardSmoothing
 from dreamsmooth.backends.common import checkpoint
+from dreamsmooth.backends.common.replay_log import ReplayLog
 from dreamsmooth.backends.common.episode_stats import EpisodeStats, summarize
 from dreamsmooth.backends.common.config import cfg_get as _get
 from dreamsmooth.backends.common.run_logger import RunLogger
@@ -41,7 +44,7 @@ from .evaluate import evaluate
 from .learner import TdMpc2Learner
 from .model import build_networks
 from .planner import BatchedTdMpc2Planner
-from .replay import (TRAJ_KEY, grow, make_replay, offset_traj_ids, prepare_sample,
+from .replay import (TRAJ_KEY, make_replay, offset_traj_ids, prepare_sample,
                      select_for_storage)
 
 
@@ -113,20 +116,18 @@ class Agent:
         self.rb = make_replay(self.capacity, p["horizon"], p["batch_size"], self.smoothing)
 
     def load_checkpoint(self, run_dir) -> dict | None:
-        """Load ``run_dir``'s checkpoint into this agent (``None`` if there is none). A buffer
-        saved with a smaller capacity (the run's ``steps`` were raised) is copied into a
-        larger one."""
+        """Load ``run_dir``'s checkpoint into this agent (``None`` if there is none) and attach
+        the replay's incremental checkpoint log (``run_dir/replay_log``, :class:`ReplayLog`). A
+        buffer saved with a smaller capacity (the run's ``steps`` were raised) refills this
+        larger one in write order."""
+        run_dir = pathlib.Path(run_dir)
         head = checkpoint.load(run_dir)
+        if head is None:  # segments of an earlier run in this directory that left no checkpoint
+            shutil.rmtree(run_dir / "replay_log", ignore_errors=True)
+        self.replay_log = ReplayLog(self.rb, run_dir / "replay_log")
         if head is None:
             return None
-        saved_cap = int(head.get("capacity", self.capacity))
-        p = self.p
-        rb = self.rb if saved_cap == self.capacity else make_replay(
-            saved_cap, p["horizon"], p["batch_size"], self.smoothing)
-        state = checkpoint.load(run_dir, buffers={"replay": rb})
-        if saved_cap < self.capacity:
-            rb = grow(rb, self.capacity, p["horizon"], p["batch_size"], self.smoothing)
-        self.rb = rb
+        state = checkpoint.load(run_dir, buffers={"replay": self.replay_log})
         self.load_state_dict(state["agent"])
         return state
 
@@ -203,7 +204,8 @@ def train(cfg, run_dir, make_env_fn: Callable | None = None) -> dict[str, float]
         checkpoint.save(run_dir, {"step": counters["env_steps"], "agent": agent.state_dict(),
                                   "counters": dict(counters), "rng": checkpoint.rng_state(),
                                   "params": p, "capacity": agent.rb.storage.max_size},
-                        buffers={"replay": agent.rb})
+                        buffers={"replay": agent.replay_log})
+        agent.replay_log.prune()
 
     remaining = total_steps - counters["env_steps"]
     final: dict[str, float] = {}
