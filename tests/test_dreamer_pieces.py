@@ -380,6 +380,63 @@ def test_observe_equals_the_step_by_step_filter(arch):
         rssm.sample = sample
 
 
+def test_observe_starts_from_the_given_state_unless_the_episode_starts():
+    torch.manual_seed(0)
+    cfg = make_config("tiny")
+    rssm = RSSM(cfg, action_dim=2, embed_dim=6)
+    B, T = 4, 5
+    embed, embed_first, action = torch.randn(B, T, 6), torch.randn(B, T, 6), torch.rand(B, T, 2) * 2 - 1
+    first = torch.zeros(B, T, dtype=torch.bool)
+    first[0, 0] = True  # row 0 starts an episode at position 0, rows 1-3 are mid-episode windows
+    carried = (rssm.sample(torch.randn(B, cfg.stoch, cfg.classes)), torch.randn(B, cfg.deter))
+
+    def run(start):
+        torch.manual_seed(1)
+        return rssm.observe(embed, action, first, embed_first, start)
+
+    default, initial, other = run(None), run(rssm.initial((B,))), run(carried)
+    torch.testing.assert_close(default["deter"], initial["deter"])
+    # position 0's belief is f(start, a_0): the carried state where the window is mid-episode ...
+    want = rssm._update_belief(carried[0][1:], carried[1][1:], action[1:, 0])
+    torch.testing.assert_close(other["deter"][1:, 0], want)
+    assert not torch.allclose(other["deter"][1:, 0], default["deter"][1:, 0])
+    # ... and the episode's start state where position 0 is a reset
+    torch.testing.assert_close(other["deter"][0], default["deter"][0])
+
+
+def test_carry_state_feeds_each_batch_the_previous_batch_last_posterior():
+    """carry_state (2023 training loop): row b of a batch starts from the last posterior of row b
+    of the previous batch; off, every batch starts from the initial state."""
+    B, T = 3, 4
+    for carry in (True, False):
+        torch.manual_seed(0)
+        cfg = make_config("tiny", carry_state=carry, batch_size=B, batch_length=T)
+        agent = DreamerAgent({"observation": (3,)}, 2, False, cfg)
+        seen = []
+        observe = agent.wm.rssm.observe
+
+        def spy(*args, **kwargs):
+            out = observe(*args, **kwargs)
+            seen.append((args[4] if len(args) > 4 else kwargs.get("start"), out))
+            return out
+
+        agent.wm.rssm.observe = spy
+        batch = _vector_batch(B, T, 3, 2)
+        batch["is_first"][:] = False
+        agent.train_world_model(batch)
+        agent.train_world_model(batch)
+        agent.train_world_model(_vector_batch(B + 1, T, 3, 2))  # another batch size: no carry
+        assert seen[0][0] is None and seen[2][0] is None
+        if carry:
+            stoch, deter = seen[1][0]
+            assert torch.equal(stoch, seen[0][1]["stoch"][:, -1].detach())
+            assert torch.equal(deter, seen[0][1]["deter"][:, -1].detach())
+            assert not deter.requires_grad
+        else:
+            assert seen[1][0] is None
+    assert make_config("paper").carry_state and make_config("tiny").carry_state
+
+
 # ----------------------------------------------------------------------------- behaviour
 def test_backprop_actor_update_changes_only_the_actor():
     torch.manual_seed(0)

@@ -41,6 +41,7 @@ class DreamerAgent(nn.Module):
         self.actor_opt = _make_opt(self.ac.actor.parameters(), cfg.actor_lr, cfg.actor_eps, cfg.optimizer)
         self.critic_opt = _make_opt(self.ac.critic.parameters(), cfg.critic_lr, cfg.critic_eps, cfg.optimizer)
         self._actor_params = list(self.ac.actor.parameters())
+        self._carry = None  # carry_state: last posterior of the previous batch (not checkpointed)
         autocast(cfg, torch.device("cpu"))  # validates cfg.precision
         if cfg.compile:
             self.wm.rssm.compile_step()
@@ -63,8 +64,16 @@ class DreamerAgent(nn.Module):
         return next(self.parameters()).device
 
     def train_world_model(self, batch: dict) -> tuple[dict, dict]:
+        """One world-model update on ``batch``. With ``carry_state`` (the 2023 reference's training
+        loop) each batch row starts from the last posterior state of the same row of the previous
+        batch (detached; an unrelated window of the replay), the first batch from the initial
+        state; otherwise every window starts from the initial state."""
+        start = self._carry if self.cfg.carry_state else None
+        if start is not None and start[0].shape[0] != batch["action"].shape[0]:
+            start = None  # a batch of another size (e.g. a diagnostic call)
         with autocast(self.cfg, self.device):
-            loss, metrics, starts = self.wm.loss(batch)
+            loss, metrics, starts = self.wm.loss(batch, start)
+        self._carry = starts.pop("last")
         metrics["wm/grad_norm"] = self._step(self.model_opt, list(self.wm.parameters()), loss, self.cfg.model_clip)
         return metrics, starts
 

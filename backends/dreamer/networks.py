@@ -314,7 +314,7 @@ class RSSM(nn.Module):
         """torch.compile the training observe step (belief update + posterior logits of one time step)."""
         self._step_fn = torch.compile(self._observe_step, dynamic=False, **kwargs)
 
-    def observe(self, embed, action, is_first, embed_first=None):
+    def observe(self, embed, action, is_first, embed_first=None, start=None):
         """Filter a training sequence in torchrl's step layout.
 
         Args:
@@ -322,17 +322,20 @@ class RSSM(nn.Module):
             action: ``[B, T, A]`` actions a_t (taken at obs_t).
             is_first: ``[B, T]`` bool, step t starts an episode (obs_t is a reset observation).
             embed_first: ``[B, T, E]`` embeddings of the root obs_t, read where ``is_first``.
+            start: optional ``(stoch [B, S*C], deter [B, D])`` state before position 0 (the
+                carried state, ``carry_state``); default the initial state. A row whose position
+                0 starts an episode begins from the episode's start state either way.
 
         Returns dict of ``[B, T, ...]``: stoch, deter (posterior state after obs_{t+1}), prior_logits,
-        post_logits. Position 0 of a sequence that is not an episode start begins from the initial
-        state.
+        post_logits. Position 0 of a sequence that is not an episode start begins from ``start``
+        (default: the initial state).
 
         The prior logits do not feed back into the filter, so they are computed after the loop for
         all ``B x T`` beliefs in one batched call (the reference computes them inside its scan: the
         same values; S world-model update 1.1x faster in float32, 1.3x in bfloat16).
         """
         B, T = action.shape[:2]
-        stoch, deter = self.initial((B,))
+        stoch, deter = self.initial((B,)) if start is None else start
         start_deter = self._start_deter(deter) if bool(is_first.any()) else None
         out = {"stoch": [], "deter": [], "post_logits": []}
         for t in range(T):

@@ -125,6 +125,7 @@ class DreamerConfig:
     batch_length: int = 64
     train_ratio: float = 512.0
     replay_size: int = 1_000_000
+    carry_state: bool = True  # 2023 loop: a batch starts from the previous batch's last posterior (row by row)
     replay_storage: str = "memory"  # "memory" (LazyTensorStorage) or "memmap" (LazyMemmapStorage in run_dir/replay_memmap)
     prefill: int = 1024  # random-policy steps first: one batch worth (the 2023 loop trains once a batch fits, train_fill 0)
     num_envs: int = 1

@@ -52,13 +52,15 @@ class WorldModel(nn.Module):
             out = out.index_put(idx, self.encoder({k: v[idx] for k, v in obs_first.items()}))
         return out
 
-    def loss(self, batch: dict) -> tuple[torch.Tensor, dict, dict]:
+    def loss(self, batch: dict, start: tuple | None = None) -> tuple[torch.Tensor, dict, dict]:
         """``batch``: obs (dict [B,T,...] of next obs), obs_first (dict of root obs), action [B,T,A],
-        reward [B,T] (smoothed), terminated [B,T] bool, is_first [B,T] bool."""
+        reward [B,T] (smoothed), terminated [B,T] bool, is_first [B,T] bool. ``start``: the RSSM
+        state ``(stoch [B, S*C], deter [B, D])`` the windows begin from (default: the initial
+        state). The returned starts carry ``"last"``, the windows' final posterior state."""
         cfg = self.cfg
         embed = self.encoder(batch["obs"])
         embed_first = self._encode_first(batch["obs_first"], batch["is_first"], embed)
-        post = self.rssm.observe(embed, batch["action"], batch["is_first"], embed_first)
+        post = self.rssm.observe(embed, batch["action"], batch["is_first"], embed_first, start)
         feat = self.rssm.feat(post["stoch"], post["deter"])
         dyn, rep = categorical_kl_terms(post["post_logits"], post["prior_logits"], free_nats=cfg.free_bits, unimix=cfg.unimix)
         rec = self.decoder.loss(feat, batch["obs"])
@@ -91,4 +93,5 @@ class WorldModel(nn.Module):
             "deter": post["deter"].detach(),
             "cont": cont_target.detach(),
         }
+        starts["last"] = (starts["stoch"][:, -1], starts["deter"][:, -1])
         return total, metrics, starts

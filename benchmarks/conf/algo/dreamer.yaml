@@ -34,6 +34,7 @@ batch_size: null
 batch_length: null
 train_ratio: null       # replayed steps (batch_size * batch_length per update) per policy step
 replay_size: null
+carry_state: null       # true (2023 loop): a batch starts from the previous batch's last posterior; false: initial state
 replay_storage: null    # memory (LazyTensorStorage, default) or memmap (LazyMemmapStorage in <run_dir>/replay_memmap)
 prefill: null           # random-policy steps before training
 collect_chunk: null     # policy steps of each env per replay write
