@@ -138,9 +138,11 @@ def test_a_save_that_crashed_before_its_swap_is_ignored(tmp_path):
     rb.extend(_chunk(4 * 37, 37))
     log.dumps(tmp_path / "checkpoint.tmp" / "buffer_replay")  # crash: no swap
     orphan = sorted(log.directory.iterdir())[-1]
+    half_written = log.directory / "seg_000000000000185_000000000000222.pt.tmp"
+    half_written.write_bytes(b"\0" * 100)
     rb2, transform2, log2, state = _restore(tmp_path, capacity)
     assert state["step"] == 4 * 37
-    assert not orphan.exists()
+    assert not orphan.exists() and not half_written.exists()
     assert (_all(rb2) == saved).all()
     # the run goes on from there: the next save writes those steps again, once
     rb2.extend(_chunk(4 * 37, 37))

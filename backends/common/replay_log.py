@@ -157,6 +157,8 @@ class ReplayLog:
         for s in self._on_disk():
             if s not in segments:
                 self._path(*s).unlink()  # from a save that did not complete
+        for tmp in self.directory.glob("seg_*.pt.tmp"):
+            tmp.unlink()  # a segment whose writing was interrupted
         start = written - held
         self.offset = int(listing.get("offset", 0)) if capacity == saved_capacity else start
         expected = start
