@@ -1,0 +1,12 @@
+- algo=dreamer
+- env=dmc-cartpole-balance
+- smooth=none
+- seed=1
+- steps=8000
+- eval_every=1000
+- eval_episodes=5
+- checkpoint_every=4000
+- threads=1
+- progress=false
+- logger=csv
+- algo.train_ratio=64
