@@ -28,6 +28,8 @@ differ, ``paper`` takes the 2023 value:
   LayerNorm GRU, 4x4 stride-2 convolutions, truncated-normal / uniform fan-average inits, learned
   initial state; ``arch='torchrl'`` gives torchrl's 2024-style modules (RMSNorm, ``block_gru``,
   5x5 convolutions) instead.
+- each training batch starts from the previous batch's last posterior state, row by row (2023
+  ``train(data, state)`` carry; ``carry_state``); the later reference replays stored latents instead.
 - 16-bit compute: the reference trains in float16 with loss scaling on a GPU (``jax.precision:
   float16``; float32 only for atari100k). ``precision='bfloat16'`` is the CPU/GPU analogue here:
   autocast of every forward pass with float32 parameters, norms, logits and losses, no loss scaling
