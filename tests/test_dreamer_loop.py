@@ -43,7 +43,8 @@ def _cfg(env_name, options, smooth, steps, **algo):
 
 def _load_buffer(run_dir, cfg):
     dcfg = model_config(cfg)  # what train() resolves from the same config
-    rb, transform = make_replay(min(dcfg.replay_size, cfg.steps), RewardSmoother(**cfg.smooth), dcfg.batch_size, dcfg.batch_length)
+    capacity = min(dcfg.replay_size, cfg.steps + dcfg.num_envs - 1)
+    rb, transform = make_replay(capacity, RewardSmoother(**cfg.smooth), dcfg.batch_size, dcfg.batch_length, fragmented=dcfg.num_envs > 1)
     state = checkpoint.load(run_dir, buffers={"replay": ReplayLog(rb, run_dir / "replay_log")})
     transform.load_state_dict(state["transform"])
     return state, rb, transform
@@ -105,11 +106,13 @@ RUNNER = textwrap.dedent(
 )
 
 
-def test_resume_after_sigkill(tmp_path):
+@pytest.mark.parametrize("num_envs,storage", [(1, "memory"), (2, "memmap")])
+def test_resume_after_sigkill(tmp_path, num_envs, storage):
     """Kill a run with SIGKILL after its second checkpoint, start it again on the same directory:
-    it resumes from the last checkpoint, stored steps are kept, none lost or duplicated."""
+    it resumes from the last checkpoint, stored steps are kept, none lost or duplicated (also with
+    two env streams and the replay in memmap files)."""
     run_dir = tmp_path / "run"
-    cfg = _cfg("Pendulum-v1", {}, {"kernel": "gaussian", "sigma": 3.0}, steps=700)
+    cfg = _cfg("Pendulum-v1", {}, {"kernel": "gaussian", "sigma": 3.0}, steps=700, num_envs=num_envs, replay_storage=storage)
     cfg_path = tmp_path / "cfg.yaml"
     OmegaConf.save(cfg, cfg_path)
     script = tmp_path / "runner.py"
@@ -148,6 +151,10 @@ def test_resume_after_sigkill(tmp_path):
     after, rb_after, tr_after = _load_buffer(run_dir, cfg)
     assert after["step"] == 700 and after["counters"]["env_steps"] == 700
     assert len(rb_after) + tr_after.pending_steps == 700  # nothing lost, nothing twice
+    stored = rb_after[: len(rb_after)]
+    for sid in range(num_envs):  # and within each env's stream every step id once
+        ids = stored["stream_step"][stored["stream_id"] == sid]
+        assert ids.numel() > 0 and ids.unique().numel() == ids.numel()
     assert torch.equal(rb_after[: len(rb_before)]["next", "reward_raw"], stored_before)
     assert after["counters"]["updates"] > before["counters"]["updates"]
     import csv
