@@ -158,7 +158,7 @@ class DreamerConfig:
 #: critic lr 1e-4 the value was still at 10% of it after 2k updates and the run did not beat a random
 #: policy: benchmarks/results/dreamer_cpu_learning_cartpole_balance). Everything else (losses,
 #: unimix, free bits, KL scales, two-hot heads, return normalisation, slow critic, lambda, entropy)
-#: is the paper's. Learning checks with these settings: benchmarks/results/dreamer_cpu_learning_swingup
+#: is the paper's. Learning checks with these settings: benchmarks/results/dreamer_cpu_learning_swingup_carry
 #: (default) and dreamer_cpu_learning_ratio128 (train_ratio=128 on cartpole-balance). float32: at these widths bfloat16 autocast saves nothing on this CPU (the casts cost
 #: what the matmuls gain; benchmarks/dreamer_speed.py).
 TINY_OVERRIDES = dict(
