@@ -33,7 +33,8 @@ What the harness reads back from ``run_dir``:
 - ``curves/*.npz`` from :func:`~dreamsmooth.backends.common.diagnostics.save_reward_curves`
   for evaluation episodes (raw, smoothed, predicted reward, reward source);
 - ``checkpoint/`` from :func:`~dreamsmooth.backends.common.checkpoint.save` with
-  ``state["step"]`` = env steps done.
+  ``state["step"]`` = env steps done (the replay buffer goes in incrementally through
+  :class:`~dreamsmooth.backends.common.replay_log.ReplayLog`, its segments in ``replay_log/``).
 
 Progress: every ``RunLogger.log(step, ...)`` call reports ``step`` to the harness's progress bar;
 a backend that logs rarely can call :func:`dreamsmooth.backends.common.progress.report` (env
