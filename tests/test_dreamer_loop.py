@@ -86,6 +86,8 @@ def test_train_loop_runs(tmp_path, obs, actions, smooth):
     # the buffer holds smoothed rewards, the raw ones kept aside; no step lost
     state, rb, transform = _load_buffer(tmp_path, cfg)
     assert len(rb) + transform.pending_steps == 200
+    stoch, deter = state["carry"]  # carry_state: the last batch's final posterior, for a resume
+    assert stoch.shape[0] == deter.shape[0] == SMALL["batch_size"] and not deter.requires_grad
     stored = rb[: len(rb)]
     r, raw = stored["next", "reward"].reshape(-1), stored["next", "reward_raw"].reshape(-1)
     if smooth["kernel"] == "none":

@@ -41,7 +41,7 @@ class DreamerAgent(nn.Module):
         self.actor_opt = _make_opt(self.ac.actor.parameters(), cfg.actor_lr, cfg.actor_eps, cfg.optimizer)
         self.critic_opt = _make_opt(self.ac.critic.parameters(), cfg.critic_lr, cfg.critic_eps, cfg.optimizer)
         self._actor_params = list(self.ac.actor.parameters())
-        self._carry = None  # carry_state: last posterior of the previous batch (not checkpointed)
+        self._carry = None  # carry_state: last posterior of the previous batch (the loop checkpoints it)
         autocast(cfg, torch.device("cpu"))  # validates cfg.precision
         if cfg.compile:
             self.wm.rssm.compile_step()

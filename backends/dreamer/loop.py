@@ -253,6 +253,7 @@ def train(cfg, run_dir) -> dict[str, float]:
         agent.load_state_dict(state["agent"])
         agent.load_optim_state_dict(state["optim"])
         transform.load_state_dict(state["transform"])
+        agent._carry = state.get("carry")
         counters = dict(state["counters"])
         checkpoint.restore_rng(state["rng"])
         transform.flush(rb)  # the cut episode: its pending steps are written (as truncated)
@@ -286,6 +287,7 @@ def train(cfg, run_dir) -> dict[str, float]:
                 "counters": dict(counters),
                 "rng": checkpoint.rng_state(),
                 "dreamer_config": dataclasses.asdict(dcfg),
+                "carry": agent._carry,  # carry_state: the last batch's final posterior
             },
             buffers={"replay": replay_log},
         )
