@@ -13,8 +13,9 @@ policy steps of all envs together, as the reference does.
 Checkpoints (dreamsmooth.backends.common.checkpoint, atomic): agent (world model, actor, critic,
 slow critic, return-normalisation EMAs), optimisers, the replay buffer (incrementally: each
 checkpoint appends the steps stored since the previous one to ``run_dir/replay_log``,
-:class:`~dreamsmooth.backends.common.replay_log.ReplayLog`), the smoother's pending steps (``RewardSmoothing.state_dict()``), counters and RNG states. A resumed run restores
-them, writes the pending steps of the episode that was cut (as truncated: the env cannot be
+:class:`~dreamsmooth.backends.common.replay_log.ReplayLog`), the smoother's pending steps
+(``RewardSmoothing.state_dict()``), the carried RSSM state, counters and RNG states. A resumed
+run restores them, writes the pending steps of the episode that was cut (as truncated: the env cannot be
 restored, so a new episode starts) and continues from the checkpoint's env step: steps collected
 after the last checkpoint were never stored and are collected again, none twice.
 """
@@ -229,8 +230,8 @@ def train(cfg, run_dir) -> dict[str, float]:
     agent = DreamerAgent(obs_shapes, codec.dim, codec.discrete, dcfg)
     smooth_kwargs = dict(_get(cfg, "smooth", {}) or {"kernel": "none"})
     smoother = RewardSmoother(**smooth_kwargs)
-    # The storage is allocated at full capacity on first write, so
-    # it is never made larger than the run: min(replay_size, steps). Resume with the same `steps`.
+    # The storage is allocated at full capacity on first write, so it is never made larger than
+    # the run: min(replay_size, steps). A resume with more `steps` refills a larger buffer.
     # (the last collection may overshoot `steps` by up to num_envs - 1 steps)
     capacity = max(min(int(dcfg.replay_size), total_steps + num_envs - 1), dcfg.batch_length + 1)
     fragmented = num_envs > 1
