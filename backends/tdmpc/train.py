@@ -11,9 +11,9 @@ Checkpoints (``dreamsmooth.backends.common.checkpoint``, atomic) hold the networ
 optimizers and the stepper's update count, the policy's running value scale, the replay buffer
 (incrementally: the steps stored since the previous checkpoint, ``run_dir/replay_log``, see
 :mod:`dreamsmooth.backends.common.replay_log`), the RewardSmoothing transform's pending steps,
-counters (env steps, updates, fractional update debt, next eval/checkpoint, trajectory-id offset) and the RNG states. They
-are taken at collector-batch boundaries, so every env step counted is in the buffer or pending
-in the transform. After a kill the run restarts from the last checkpoint: the env starts a new
+counters (env steps, updates, fractional update debt, next eval/checkpoint, trajectory-id
+offset) and the RNG states. They are taken at collector-batch boundaries, so every env step
+counted is in the buffer or pending in the transform. After a kill the run restarts from the last checkpoint: the env starts a new
 episode (the interrupted one is flushed to the buffer as truncated), metrics rows after the
 checkpoint are dropped, and the run ends at exactly ``cfg.steps`` env steps.
 """
