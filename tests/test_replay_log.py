@@ -131,22 +131,29 @@ def test_prune_keeps_only_what_the_buffer_still_holds(tmp_path):
 
 def test_a_save_that_crashed_before_its_swap_is_ignored(tmp_path):
     """The segment of a save that died after writing it but before its checkpoint was swapped in
-    is not restored (the old checkpoint does not list it) and is deleted."""
+    is not restored (the old checkpoint does not list it); loading leaves it alone (a reader of a
+    live run must not delete what the next checkpoint will list) and the resumed run's next
+    save + prune deletes it."""
     capacity = 300
     rb, transform, log, _ = _run(tmp_path, capacity, 4)
     saved = _all(rb).clone()
     rb.extend(_chunk(4 * 37, 37))
+    rb.extend(_chunk(5 * 37, 37))
     log.dumps(tmp_path / "checkpoint.tmp" / "buffer_replay")  # crash: no swap
     orphan = sorted(log.directory.iterdir())[-1]
-    half_written = log.directory / "seg_000000000000185_000000000000222.pt.tmp"
+    half_written = log.directory / "seg_000000000000222_000000000000259.pt.tmp"
     half_written.write_bytes(b"\0" * 100)
     rb2, transform2, log2, state = _restore(tmp_path, capacity)
     assert state["step"] == 4 * 37
-    assert not orphan.exists() and not half_written.exists()
     assert (_all(rb2) == saved).all()
-    # the run goes on from there: the next save writes those steps again, once
+    assert orphan.exists() and half_written.exists()  # loading deletes nothing
+    # the run goes on from there: the next save writes those steps again, once, and prunes
     rb2.extend(_chunk(4 * 37, 37))
     checkpoint.save(tmp_path, {"step": 5 * 37, "transform": transform2.state_dict()}, buffers={"replay": log2})
+    log2.prune()
+    assert not orphan.exists() and not half_written.exists()
+    listed = {f"seg_{a:015d}_{b:015d}.pt" for a, b in log2._segments}
+    assert {p.name for p in log2.directory.iterdir()} == listed
     rb3, _, _, _ = _restore(tmp_path, capacity)
     g = _all(rb3)["observation"].reshape(-1)
     assert torch.equal(g, torch.arange(len(g)).float())  # every step once, in order

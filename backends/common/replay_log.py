@@ -14,9 +14,10 @@ since the previous call and writes the list of segments the checkpoint needs (``
 the checkpoint itself, so the list is swapped in atomically with the rest of the checkpoint.
 ``checkpoint.load(run_dir, buffers={"replay": log})`` calls :meth:`loads`, which writes the listed
 segments back into the buffer (storage slots, write cursor and write count as they were, so a
-resumed run samples from the same storage) and deletes segments that no checkpoint lists (written
-by a save that crashed before its swap). After a successful save, :meth:`prune` deletes segments
-whose steps have all been overwritten in the buffer.
+resumed run samples from the same storage) and ignores segments the checkpoint does not list
+(written by a save that crashed before its swap). After each successful save the run calls
+:meth:`prune`, which deletes the segments whose steps have all been overwritten in the buffer and
+the unlisted ones.
 
 OUR OWN CODE: torchrl 0.15 has no incremental dump of a buffer (its checkpointers write whole
 storages). Writes go through ``rb._extend`` (torchrl's write path without the write transforms:
@@ -119,21 +120,29 @@ class ReplayLog:
         (path / LIST_FILE).write_text(json.dumps(listing))
 
     def prune(self) -> list[str]:
-        """Delete segments whose steps have all been overwritten in the buffer (call after the
-        checkpoint that made them unnecessary has been saved). Returns the deleted file names."""
+        """Delete segments whose steps have all been overwritten in the buffer, and files no
+        checkpoint lists (segments of a save that crashed before its swap, half-written ones).
+        Only the run that saves calls it, after the checkpoint that made them unnecessary has been
+        saved (so a reader loading a live run's buffer never deletes the segment a save is about
+        to list). Returns the deleted file names."""
         oldest_held = self.written - len(self.rb)
         gone = [s for s in self._segments if s[1] <= oldest_held]
-        for s in gone:
-            self._path(*s).unlink(missing_ok=True)
         self._segments = [s for s in self._segments if s not in gone]
-        return [_segment_name(*s) for s in gone]
+        deleted = []
+        for s in gone + [s for s in self._on_disk() if s not in self._segments and s not in gone]:
+            self._path(*s).unlink(missing_ok=True)
+            deleted.append(_segment_name(*s))
+        for tmp in self.directory.glob("seg_*.pt.tmp"):
+            tmp.unlink(missing_ok=True)
+            deleted.append(tmp.name)
+        return deleted
 
     # ------------------------------------------------------------------ load
     def loads(self, path) -> None:
         """Refill the (empty) buffer from the segments listed in ``path/log.json``: the steps the
         checkpoint's buffer held, at the storage slots, write cursor and write count they had. Into
         a buffer of a larger capacity (a run extended to more steps) they go to slots 0, 1, ...
-        in write order. Segments not listed are deleted."""
+        in write order. Segments not listed are ignored (and left for :meth:`prune`)."""
         if not (pathlib.Path(path) / LIST_FILE).exists():
             # a whole-buffer dump of torchrl (checkpoints written before this log existed): load
             # it as it is; the next save writes the buffer's content as the log's first segment
@@ -154,11 +163,8 @@ class ReplayLog:
                 f"the checkpoint's buffer held {held} steps; a buffer of capacity {capacity} cannot "
                 f"take them (use a capacity >= {saved_capacity})"
             )
-        for s in self._on_disk():
-            if s not in segments:
-                self._path(*s).unlink()  # from a save that did not complete
-        for tmp in self.directory.glob("seg_*.pt.tmp"):
-            tmp.unlink()  # a segment whose writing was interrupted
+        # files not listed (from a save that did not complete) are left for prune(): this may be a
+        # reader of a live run, whose next checkpoint is about to list them
         start = written - held
         self.offset = int(listing.get("offset", 0)) if capacity == saved_capacity else start
         expected = start
