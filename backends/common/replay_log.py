@@ -30,8 +30,11 @@ import json
 import os
 import pathlib
 import re
+import shutil
 
 import torch
+
+from . import checkpoint
 
 LIST_FILE = "log.json"
 _SEGMENT = re.compile(r"^seg_(\d+)_(\d+)\.pt$")
@@ -186,3 +189,16 @@ class ReplayLog:
         if expected != written:
             raise RuntimeError(f"replay log in {self.directory} ends at step {expected}, the checkpoint at {written}")
         self._segments = segments
+
+
+def load_run(run_dir, rb, map_location="cpu") -> tuple[dict | None, ReplayLog]:
+    """A run's checkpoint state (``None`` if it has none) with ``rb`` refilled from its replay log,
+    and the :class:`ReplayLog` to save through (``run_dir/replay_log``). The checkpoint is read
+    once. Without a checkpoint, segments an earlier run left in that folder are removed."""
+    run_dir = pathlib.Path(run_dir)
+    log = ReplayLog(rb, run_dir / "replay_log")
+    state = checkpoint.load(run_dir, buffers={"replay": log}, map_location=map_location)
+    if state is None:
+        shutil.rmtree(log.directory, ignore_errors=True)
+        log = ReplayLog(rb, run_dir / "replay_log")
+    return state, log

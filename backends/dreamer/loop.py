@@ -37,7 +37,7 @@ from torchrl.envs.utils import step_mdp
 
 from dreamsmooth import RewardSmoother
 from dreamsmooth.backends.common import checkpoint, diagnostics
-from dreamsmooth.backends.common.replay_log import ReplayLog
+from dreamsmooth.backends.common.replay_log import load_run
 from dreamsmooth.backends.common.config import cfg_get as _get
 from dreamsmooth.backends.common.run_logger import RunLogger
 
@@ -242,15 +242,11 @@ def train(cfg, run_dir) -> dict[str, float]:
     smoothing_on = smoother.name != "none"
 
     counters = {"env_steps": 0, "updates": 0, "episodes": 0, "credit": 0.0, "next_eval": eval_every, "next_ckpt": ckpt_every, "next_log": log_every}
-    state = checkpoint.load(run_dir, map_location="cpu")
-    resumed = state is not None
-    if not resumed:  # segments of an earlier run in this directory that left no checkpoint
-        shutil.rmtree(run_dir / "replay_log", ignore_errors=True)
     # checkpoints write only the steps stored since the previous one (a run extended to more
     # steps gets its stored steps back in a larger buffer)
-    replay_log = ReplayLog(rb, run_dir / "replay_log")
+    state, replay_log = load_run(run_dir, rb)
+    resumed = state is not None
     if resumed:
-        checkpoint.load(run_dir, buffers={"replay": replay_log})
         agent.load_state_dict(state["agent"])
         agent.load_optim_state_dict(state["optim"])
         transform.load_state_dict(state["transform"])

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import pathlib
 import random
-import shutil
 import time
 import warnings
 from typing import Any, Callable
@@ -33,7 +32,7 @@ from torchrl.collectors import Collector
 
 from dreamsmooth import RewardSmoother, RewardSmoothing
 from dreamsmooth.backends.common import checkpoint
-from dreamsmooth.backends.common.replay_log import ReplayLog
+from dreamsmooth.backends.common.replay_log import load_run
 from dreamsmooth.backends.common.episode_stats import EpisodeStats, summarize
 from dreamsmooth.backends.common.config import cfg_get as _get
 from dreamsmooth.backends.common.run_logger import RunLogger
@@ -120,14 +119,9 @@ class Agent:
         the replay's incremental checkpoint log (``run_dir/replay_log``, :class:`ReplayLog`). A
         buffer saved with a smaller capacity (the run's ``steps`` were raised) refills this
         larger one in write order."""
-        run_dir = pathlib.Path(run_dir)
-        head = checkpoint.load(run_dir)
-        if head is None:  # segments of an earlier run in this directory that left no checkpoint
-            shutil.rmtree(run_dir / "replay_log", ignore_errors=True)
-        self.replay_log = ReplayLog(self.rb, run_dir / "replay_log")
-        if head is None:
+        state, self.replay_log = load_run(run_dir, self.rb)
+        if state is None:
             return None
-        state = checkpoint.load(run_dir, buffers={"replay": self.replay_log})
         self.load_state_dict(state["agent"])
         return state
 
