@@ -14,13 +14,15 @@ _EXACT = {
     "robodesk-pixel": "robodesk",
     "crafter": "crafter",
     "earthmoving": "earthmoving",
+    "spike": "spike",
+    "spike-pixel": "spike",
 }
 _PREFIX = {
     "dmc-": "dmc",
     "atari-": "atari",
     "metaworld-": "metaworld",
 }
-_FAMILIES = ("hand", "robodesk", "crafter", "dmc", "atari", "metaworld", "earthmoving")
+_FAMILIES = ("hand", "robodesk", "crafter", "dmc", "atari", "metaworld", "earthmoving", "spike")
 
 
 def family(name: str) -> str:
@@ -33,7 +35,7 @@ def family(name: str) -> str:
             return fam
     raise UnknownEnvironmentError(
         f"unknown environment {name!r}. Known: hand, hand-pixel, robodesk, "
-        "robodesk-pixel, crafter, earthmoving, dmc-<domain>-<task>[-pixel], "
+        "robodesk-pixel, crafter, earthmoving, spike, spike-pixel, dmc-<domain>-<task>[-pixel], "
         "atari-<game>, metaworld-<task>[-pixel]; see dreamsmooth.envs.names(). "
         f"(The environments themselves need the optional extra: {EXTRA_HINT})"
     )

@@ -21,7 +21,8 @@ def test_unknown_name_errors_name_the_extra():
 def test_names_are_unique_and_dispatch():
     ns = names()
     assert len(ns) == len(set(ns))
-    for required in ("hand", "hand-pixel", "dmc-cartpole-swingup_sparse", "dmc-walker-walk-pixel"):
+    for required in ("hand", "hand-pixel", "dmc-cartpole-swingup_sparse", "dmc-walker-walk-pixel",
+                     "spike", "spike-pixel"):
         assert required in ns
     for n in ns:
         assert envs.family(n)  # every listed name has a family
@@ -65,7 +66,7 @@ def test_earthmoving_raises_an_explanation():
 
 def test_every_family_in_names():
     fams = {envs.family(n) for n in names()}
-    assert fams == {"hand", "robodesk", "crafter", "dmc", "atari", "metaworld", "earthmoving"}
+    assert fams == {"hand", "robodesk", "crafter", "dmc", "atari", "metaworld", "earthmoving", "spike"}
 
 
 def test_env_speed_benchmark_runs(tmp_path, capsys):
