@@ -1,8 +1,9 @@
 """Smoothing kernels: the weights f_i of r~_t = sum_i f_i * r_{t+i}.
 
 A finite kernel is a contiguous range of integer offsets ``i`` in ``[-past_radius,
-future_radius]`` with weights that sum to 1 (zeros allowed inside the range). The EMA
-kernel has infinite past support and is represented by its recurrence parameter instead.
+future_radius]`` with weights that sum to 1 (zeros allowed inside the range), both radii at
+most :data:`MAX_RADIUS`. The EMA kernel has infinite past support and is represented by its
+recurrence parameter instead.
 """
 
 from __future__ import annotations
@@ -11,6 +12,12 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+# The widest finite kernel: at most MAX_RADIUS steps on either side of offset 0 (2001 taps).
+# Smoothing needs O(radius) memory per episode segment and the streaming transform holds
+# future_radius steps per env, so a wider kernel (e.g. sigma=1e6) is refused instead of
+# exhausting memory; it would also outspan most episodes (1000 steps in DMC).
+MAX_RADIUS = 1000
 
 KERNEL_NAMES = ("gaussian", "uniform", "uniform_past", "uniform_future", "ema", "none", "custom")
 
@@ -77,6 +84,13 @@ def _window(delta: object, kernel: str) -> int:
     return int(delta)
 
 
+def _too_wide(what: str, kernel: str, limit: str) -> ValueError:
+    return ValueError(
+        f"{what} for kernel '{kernel}' gives a kernel radius above MAX_RADIUS = {MAX_RADIUS} steps "
+        f"(dreamsmooth.kernels.MAX_RADIUS, the widest kernel supported); {limit}"
+    )
+
+
 def _from_offsets(name: str, offsets: np.ndarray, weights: np.ndarray) -> Kernel:
     past = max(0, -int(offsets.min()))
     future = max(0, int(offsets.max()))
@@ -87,8 +101,10 @@ def _from_offsets(name: str, offsets: np.ndarray, weights: np.ndarray) -> Kernel
 
 def gaussian_kernel(sigma: float) -> Kernel:
     """f_i proportional to exp(-i^2 / (2 sigma^2)), truncated at radius int(4 sigma + 0.5),
-    the default truncation of ``scipy.ndimage.gaussian_filter1d``."""
+    the default truncation of ``scipy.ndimage.gaussian_filter1d`` (so sigma < 250.125)."""
     sigma = _positive_number("sigma", sigma, "gaussian")
+    if 4.0 * sigma + 0.5 >= MAX_RADIUS + 1:
+        raise _too_wide(f"sigma={sigma:g}", "gaussian", f"sigma must be < {(MAX_RADIUS + 0.5) / 4:g}")
     radius = int(4.0 * sigma + 0.5)
     i = np.arange(-radius, radius + 1, dtype=np.float64)
     w = np.exp(-0.5 * (i / sigma) ** 2)
@@ -103,6 +119,8 @@ def uniform_kernel(delta: int) -> Kernel:
             f"delta for kernel 'uniform' must be odd so that the window is centred on 0, got "
             f"{delta}; use 'uniform_past' or 'uniform_future' for one-sided windows"
         )
+    if delta > 2 * MAX_RADIUS + 1:
+        raise _too_wide(f"delta={delta}", "uniform", f"delta must be <= {2 * MAX_RADIUS + 1}")
     r = delta // 2
     return Kernel("uniform", np.full(delta, 1.0 / delta), r, r)
 
@@ -115,12 +133,16 @@ def uniform_past_kernel(delta: int) -> Kernel:
     instead; we follow the paper's definition.
     """
     delta = _window(delta, "uniform_past")
+    if delta > MAX_RADIUS:
+        raise _too_wide(f"delta={delta}", "uniform_past", f"delta must be <= {MAX_RADIUS}")
     return Kernel("uniform_past", np.full(delta + 1, 1.0 / (delta + 1)), delta, 0)
 
 
 def uniform_future_kernel(delta: int) -> Kernel:
     """``delta + 1`` equal taps on offsets ``[0, delta]``: the reward shows up earlier."""
     delta = _window(delta, "uniform_future")
+    if delta > MAX_RADIUS:
+        raise _too_wide(f"delta={delta}", "uniform_future", f"delta must be <= {MAX_RADIUS}")
     return Kernel("uniform_future", np.full(delta + 1, 1.0 / (delta + 1)), 0, delta)
 
 
@@ -140,7 +162,8 @@ def identity_kernel() -> Kernel:
 
 
 def custom_kernel(offsets, weights) -> Kernel:
-    """A user-given kernel: integer ``offsets`` and their ``weights`` (which must sum to 1)."""
+    """A user-given kernel: integer ``offsets`` in ``[-MAX_RADIUS, MAX_RADIUS]`` and their
+    ``weights`` (which must sum to 1)."""
     if offsets is None or weights is None:
         raise ValueError("kernel 'custom' needs both offsets and weights (1-D sequences of equal length)")
     off = np.asarray(offsets)
@@ -150,10 +173,14 @@ def custom_kernel(offsets, weights) -> Kernel:
             f"offsets and weights for kernel 'custom' must be non-empty 1-D sequences of equal "
             f"length, got shapes {off.shape} and {w.shape}"
         )
+    if not np.issubdtype(off.dtype, np.number) or np.issubdtype(off.dtype, np.complexfloating):
+        raise ValueError(f"offsets for kernel 'custom' must be integers, got {offsets!r}")
     if not np.issubdtype(off.dtype, np.integer):
         if not np.all(np.isfinite(off)) or not np.all(np.equal(np.mod(off, 1), 0)):
             raise ValueError(f"offsets for kernel 'custom' must be integers, got {offsets!r}")
-        off = off.astype(np.int64)
+    if off.min() < -MAX_RADIUS or off.max() > MAX_RADIUS:  # before any allocation of that size
+        raise _too_wide(f"offsets {offsets!r}", "custom", f"offsets must lie in [-{MAX_RADIUS}, {MAX_RADIUS}]")
+    off = off.astype(np.int64)
     if len(np.unique(off)) != len(off):
         raise ValueError(f"offsets for kernel 'custom' must be distinct, got {offsets!r}")
     if not np.all(np.isfinite(w)):

@@ -19,13 +19,14 @@ class _OpenEpisode:
     ``rewards``/``first`` hold the context steps (already written; only their rewards are
     kept, for the kernel's past radius) followed by the pending steps (not yet written,
     waiting for ``future_radius`` later steps); ``rows`` are the pending steps' rows in the
-    transform's store.
+    transform's store; ``env`` is the batch row the stream came in (for ``layout="rows"``).
     """
 
     rewards: np.ndarray
     first: np.ndarray
     n_context: int
     rows: np.ndarray
+    env: int = 0
 
 
 def _take(sources: tuple[TensorDictBase, ...], index: np.ndarray) -> TensorDictBase:
@@ -80,6 +81,17 @@ class _Sequence:
     run_start: np.ndarray
     run_end: np.ndarray
     run_keys: np.ndarray
+    consumed: tuple = ()  # keys of the open episodes this chunk continues (removed on commit)
+
+
+def _per_step(flat: TensorDictBase, key) -> np.ndarray | None:
+    """``flat[key]`` as one value per step ``[N]``, or ``None`` if absent or not one per step."""
+    if key not in flat.keys(include_nested=True):
+        return None
+    v = flat.get(key)
+    if not isinstance(v, torch.Tensor) or v.numel() != flat.numel():
+        return None
+    return v.reshape(-1).cpu().numpy()
 
 
 class RewardSmoothing(Transform):
@@ -95,42 +107,70 @@ class RewardSmoothing(Transform):
       ``("next", "reward_raw")``;
     - returns the data unchanged on sample.
 
-    Streaming: ``data`` is a chunk from a collector, ``[T]`` (one env) or ``[B, T]``
-    (B envs), and episodes span chunks. A step is written once its smoothed reward is
+    Streaming: ``data`` is a chunk from a collector, ``[N]`` or ``[B, T]`` (B envs, one per
+    row), and episodes span chunks. A step is written once its smoothed reward is
     final: when ``smoother.future_radius`` later steps of its episode have arrived or its
     episode has ended. Each open episode keeps at most ``past_radius`` rewards (one value
     for EMA) and ``future_radius`` pending steps, so memory and delay are O(kernel
     radius). Streams are told apart by ``("collector", "traj_ids")`` when present (any
     chunk layout works, including a ``[B, T]`` batch flattened with ``reshape(-1)``),
-    otherwise by the row of a ``[B, T]`` batch (a ``[T]`` chunk is one env). Whatever the
+    otherwise by batch row: a flat ``[T]`` chunk without trajectory ids must be ONE env's
+    consecutive steps, and row b of a ``[B, T]`` batch is env b in every chunk (the number
+    of rows may change only after ``flush``). Several envs' steps flattened without ids
+    would be smoothed as one stream across env boundaries; where the data shows this
+    (a per-step ``done`` with several entries, a change in the number of rows, or, with
+    torchrl's ``InitTracker``/``StepCounter``, ``"is_init"`` set or ``"step_count"``
+    jumping without an episode end before it) extend raises ``ValueError``. Whatever the
     chunking, the stored rewards equal ``smoother`` applied offline per episode.
 
     Write with ``rb.extend``, not ``rb.add``: one step in can release several (when an
     episode ends), which ``add`` cannot store.
 
-    Output layout (``layout="auto"``): ``[B, T]`` input gives ``[B, n]``, the same number
-    of steps per env (for a storage with ``ndim=2`` that is extended along time); an env
-    that has more steps ready than the others holds the surplus back (at most
-    ``future_radius`` steps) until they catch up. ``[N]`` input (e.g. a collector batch
-    flattened with ``reshape(-1)``, for the usual ``ndim=1`` storage) gives a flat
-    ``[n]``. ``layout="flat"`` always gives flat ``[n]``. Nothing ready gives ``None``
-    (``extend`` then writes nothing). Use a sampler that finds trajectories by
-    ``traj_key`` or ``end_key`` (e.g. ``SliceSampler(traj_key=("collector", "traj_ids"))``).
+    Output layout, which must match the storage (the transform cannot see it):
 
-    ``flush(rb)`` writes the pending steps, treating open episode ends as truncated, as one
-    flat ``[N]`` batch (for an ``ndim=2`` storage call ``flush()`` and store what it returns).
-    With ``future_radius == 0`` (EMA, ``uniform_past``) nothing is ever pending, so an
+    - ``layout="auto"`` (default), for the usual ``ndim=1`` storage: ``[N]`` input (e.g. a
+      collector batch flattened with ``reshape(-1)``) gives flat ``[n]``; ``[B, T]`` input
+      is refused (``ValueError``), since ``[B, n]`` rows in an ``ndim=1`` storage become B
+      items of shape ``[n]`` and break the next write.
+    - ``layout="flat"``, for an ``ndim=1`` storage: any input gives flat ``[n]``; each row of
+      ``[B, T]`` input is its own stream, so the envs' steps interleave in storage.
+    - ``layout="rows"``, for ``LazyTensorStorage(N, ndim=2)`` fed ``[B, T]`` batches (fixed
+      B): gives ``[B, n]``, the same number of steps per env; an env that has more steps
+      ready than the others holds the surplus back (at most ``future_radius`` steps) until
+      they catch up. ``[T]`` input is refused (use ``chunk.unsqueeze(0)``).
+
+    Nothing ready gives ``None`` (``extend`` then writes nothing). Use a sampler that finds
+    trajectories by ``traj_key`` or ``end_key`` (e.g. ``SliceSampler(traj_key=("collector",
+    "traj_ids"))``). Data that already holds ``raw_reward_key`` (smoothed already, e.g. what
+    ``flush()`` returned) is refused: it would be smoothed twice.
+
+    ``flush(rb)`` writes the pending steps into ``rb`` exactly once, treating open episode
+    ends as truncated, in the layout's shape (flat ``[n]``, or ``[B, n]`` for
+    ``layout="rows"``); it clears them only after ``rb.extend`` succeeded, so if writing
+    fails they are still pending. ``flush()`` returns them without writing. With
+    ``future_radius == 0`` (EMA, ``uniform_past``) nothing is ever pending, so an
     episode cut by ``flush`` keeps the values written so far (its end-of-episode
     boundary mass is not added). The pending steps are part of ``state_dict()``, so a
     checkpoint resumes without losing or repeating steps.
+
+    Rewards are read detached (a buffer stores data, not graphs), in any floating dtype
+    (bfloat16 included); a smoothed reward that the reward's dtype cannot hold (float16
+    overflow at an episode boundary) raises ``ValueError`` before anything is written.
+    An ``extend`` this transform refuses (``ValueError``/``KeyError``) changes nothing.
 
     Args:
         smoother: the :class:`RewardSmoother` to apply.
         reward_key, done_key, terminated_key, truncated_key: torchrl's keys.
         raw_reward_key: where the unsmoothed reward is kept.
         traj_key: the collector's trajectory id key, used when present.
-        layout: ``"auto"`` or ``"flat"`` (see above).
+        layout: ``"auto"``, ``"flat"`` or ``"rows"`` (see above).
     """
+
+    LAYOUTS = ("auto", "flat", "rows")
+    # torchrl's InitTracker and StepCounter keys: where present, they show whether a stream
+    # without trajectory ids is really one env's consecutive steps.
+    init_key = "is_init"
+    step_count_key = "step_count"
 
     def __init__(
         self,
@@ -146,8 +186,8 @@ class RewardSmoothing(Transform):
     ):
         if not isinstance(smoother, RewardSmoother):
             raise ValueError(f"smoother must be a RewardSmoother, got {type(smoother).__name__}")
-        if layout not in ("auto", "flat"):
-            raise ValueError(f"layout must be 'auto' or 'flat', got {layout!r}")
+        if layout not in self.LAYOUTS:
+            raise ValueError(f"layout must be one of {', '.join(map(repr, self.LAYOUTS))}, got {layout!r}")
         super().__init__(in_keys=[], out_keys=[], in_keys_inv=[reward_key], out_keys_inv=[reward_key, raw_reward_key])
         self.smoother = smoother
         self.reward_key = reward_key
@@ -165,6 +205,7 @@ class RewardSmoothing(Transform):
         self._store_raw = np.zeros(0)
         self._store_smoothed = np.zeros(0)  # smoothed reward of held-back final steps (NaN if pending)
         self._ready: dict[int, np.ndarray] = {}  # env row -> held-back final steps' store rows
+        self._n_rows: int | None = None  # batch rows per chunk, fixed until flush (row-keyed streams, "rows")
         self._passthrough = False
 
     # ------------------------------------------------------------------ env use is an error
@@ -190,77 +231,160 @@ class RewardSmoothing(Transform):
 
     # ------------------------------------------------------------------ write path
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase | None:
+        """Validate and smooth one chunk, then commit: nothing changes if this raises."""
         if self._passthrough:
             return tensordict
-        if tensordict.batch_dims == 0:
-            raise ValueError(
-                "RewardSmoothing needs data with a time dimension ([T] or [B, T]); a single step "
-                "has none. Do not use rb.add(step): a step's smoothed reward is only final later, "
-                "and add() writes exactly one item. Use rb.extend(step.unsqueeze(0)) or collector batches."
-            )
-        if tensordict.batch_dims > 2:
-            raise ValueError(
-                f"RewardSmoothing expects data of batch shape [T] or [B, T]; got {tuple(tensordict.batch_size)}"
-            )
-        rows, T = (tensordict.batch_size[0], tensordict.batch_size[1]) if tensordict.batch_dims == 2 else (1, tensordict.batch_size[0])
+        rows, T = self._check_batch(tensordict)
         if rows * T == 0:
             return None
         flat = tensordict.reshape(-1)
         row = np.repeat(np.arange(rows), T)
         rewards, done = self._read_rewards(flat), self._read_done(flat)
-        key = self._stream_keys(flat, row)
-        flat, key, rewards, done, row, grouped = self._group_streams(flat, key, rewards, done, row, tensordict.batch_dims)
-        keep_rectangular = tensordict.batch_dims == 2 and self.layout == "auto" and not grouped
+        by_traj, key = self._stream_keys(flat, row)
+        if self.layout == "rows" or not by_traj:
+            self._check_rows(rows, tensordict.batch_size)
+        if not by_traj:
+            self._check_one_env_per_stream(flat, key, done)
+        flat, key, rewards, done, row, _ = self._group_streams(flat, key, rewards, done, row, tensordict.batch_dims)
+        rectangular = self.layout == "rows"
         N = len(key)
-        src = np.arange(N)
         seq = self._sequence(key, rewards, done, row, N)
 
         Y = self.smoother.smooth_segments(seq.R, seq.FIRST.copy(), seq.LAST, seq.BRK)
         final, closed = self._final(seq)
-        R, FIRST, SRC, ROW = seq.R, seq.FIRST, seq.SRC, seq.ROW
 
         # Source rows: this chunk's steps, then the store; smoothed and raw reward per source row.
         M = 0 if self._store is None else self._store.numel()
         smoothed = np.concatenate((np.full(N, np.nan), self._store_smoothed))
-        out_pos = np.flatnonzero(final & (SRC >= 0))
-        smoothed[SRC[out_pos]] = Y[out_pos]
+        out_pos = np.flatnonzero(final & (seq.SRC >= 0))
+        smoothed[seq.SRC[out_pos]] = Y[out_pos]
         raw = np.concatenate((rewards, self._store_raw)) if M else rewards
         source = (flat,) if not M else (flat, self._store)
 
-        keep_pending = self._remember_open_episodes(R, Y, FIRST, SRC, final, closed, seq.run_start, seq.run_end, seq.run_keys, N)
-        if keep_rectangular:
-            emit, held = self._equalise(SRC[out_pos], ROW[out_pos], rows, N)
-        else:
-            emit, held = SRC[out_pos], np.zeros(0, dtype=np.int64)
-            if self._ready:  # held-back steps from earlier [B, T] calls go out first
-                emit = np.concatenate([N + v for v in self._ready.values()] + [emit])
-                self._ready = {}
-        self._restore_store(source, smoothed, raw, keep_pending, held)
-
-        if len(emit) == 0:
-            return None
-        if len(emit) == N and M == 0 and np.array_equal(emit, src):
+        if rectangular:
+            emit, held, ready = self._equalise(seq.SRC[out_pos], seq.ROW[out_pos], rows, N)
+        else:  # held-back steps (from a checkpoint of another layout) go out first
+            emit = np.concatenate([N + v for v in self._ready.values()] + [seq.SRC[out_pos]]).astype(np.int64)
+            held, ready = np.zeros(0, dtype=np.int64), {}
+        out = None
+        if len(emit) == N and M == 0 and np.array_equal(emit, np.arange(N)):
             out = flat.clone(recurse=False)  # everything is final (e.g. EMA): no copy of the data
             reward = out.get(self.reward_key)
             out.set(self.raw_reward_key, reward.clone())
-            out.set(self.reward_key, torch.from_numpy(smoothed).to(dtype=reward.dtype, device=reward.device).reshape(reward.shape))
-        else:
+            out.set(self.reward_key, self._as_reward(smoothed, reward))
+        elif len(emit):
             out = self._write_rewards(_take(source, emit), smoothed[emit], raw[emit])
-        if keep_rectangular:
+
+        # commit
+        self._by_traj = by_traj
+        if self.layout == "rows" or not by_traj:
+            self._n_rows = rows
+        for k in seq.consumed:
+            del self._open[k]
+        keep_pending = self._remember_open_episodes(seq, Y, final, closed, N)
+        self._restore_store(source, smoothed, raw, keep_pending, held, ready)
+        if out is not None and rectangular:
             out = out.reshape(rows, len(emit) // rows)
         return out
 
-    def _stream_keys(self, flat: TensorDictBase, row: np.ndarray) -> np.ndarray:
-        """Which stream each step belongs to: its trajectory id if the data has one, else its env row."""
+    def _check_batch(self, td: TensorDictBase) -> tuple[int, int]:
+        """``(rows, steps per row)`` of a chunk whose batch shape suits the layout."""
+        if td.batch_dims == 0:
+            raise ValueError(
+                "RewardSmoothing needs data with a time dimension ([T] or [B, T]); a single step "
+                "has none. Do not use rb.add(step): a step's smoothed reward is only final later, "
+                "and add() writes exactly one item. Use rb.extend(step.unsqueeze(0)) or collector batches."
+            )
+        if td.batch_dims > 2:
+            raise ValueError(f"RewardSmoothing expects data of batch shape [T] or [B, T]; got {tuple(td.batch_size)}")
+        if self.raw_reward_key in td.keys(include_nested=True):
+            raise ValueError(
+                f"the data already holds {self.raw_reward_key}: it was smoothed already (e.g. the steps "
+                f"flush() returned), and smoothing it again would overwrite the raw reward with the smoothed "
+                f"one. Write pending steps with flush(rb), which stores them exactly once"
+            )
+        shape = tuple(td.batch_size)
+        if td.batch_dims == 2 and self.layout == "auto":
+            raise ValueError(
+                f"RewardSmoothing(layout='auto') writes flat [n] steps, for an ndim=1 storage, and got a [B, T] "
+                f"batch {shape}: as [B, n] rows it would be stored as {shape[0]} items of shape [n]. Either flatten "
+                f"it, rb.extend(batch.reshape(-1)), keeping the trajectory ids under {self.traj_key} (torchrl "
+                f"collectors add them) so that the envs' streams stay apart; or use an ndim=2 storage, "
+                f"LazyTensorStorage(N, ndim=2), with RewardSmoothing(..., layout='rows'); or pass layout='flat' "
+                f"to smooth each row as its own stream and write the steps flat"
+            )
+        if td.batch_dims == 1 and self.layout == "rows":
+            raise ValueError(
+                f"RewardSmoothing(layout='rows') writes [B, n] rows for an ndim=2 storage and needs [B, T] "
+                f"batches, got {shape}; for one env pass chunk.unsqueeze(0)"
+            )
+        return (shape[0], shape[1]) if td.batch_dims == 2 else (1, shape[0])
+
+    def _check_rows(self, rows: int, batch_size) -> None:
+        """Row-keyed streams (and ``layout="rows"``) need the same number of rows in every chunk."""
+        if self._n_rows is None or rows == self._n_rows:
+            return
+        if self.layout == "rows":
+            why = f"layout='rows' writes [B, n] rows into an ndim=2 storage, whose B is fixed"
+        else:
+            why = (f"without {self.traj_key}, streams are told apart by batch row (a [T] chunk is one env, row b "
+                   f"of [B, T] is env b), so a chunk with another number of rows mixes the envs' streams")
+        raise ValueError(
+            f"RewardSmoothing got a batch of shape {tuple(batch_size)} ({rows} env row(s)) after batches with "
+            f"{self._n_rows}: {why}. Keep the batch layout, give the steps trajectory ids under {self.traj_key}, "
+            f"or call flush(rb) before changing it"
+        )
+
+    def _check_one_env_per_stream(self, flat: TensorDictBase, key: np.ndarray, done: np.ndarray) -> None:
+        """Without trajectory ids each stream (a ``[T]`` chunk, a row of ``[B, T]``) must be one env's
+        consecutive steps. Where torchrl's InitTracker (``is_init``: an episode's first step) or
+        StepCounter (``step_count``) show an episode starting, or the count jumping, although the step
+        before did not end one, the data holds several envs (or lost steps): refuse it."""
+        init = _per_step(flat, self.init_key)
+        count = _per_step(flat, self.step_count_key)
+        if init is None and count is None:
+            return
+        follows = np.zeros(len(key), dtype=bool)  # step t continues step t-1's episode in its stream
+        follows[1:] = (key[1:] == key[:-1]) & ~done[:-1]
+        bad = np.zeros(len(key), dtype=bool)
+        what = ""
+        if init is not None:
+            init = init.astype(bool)
+            bad = follows & init
+            starts = _run_starts(key, key)  # a stream's first step here continues its open episode, if any
+            cont = starts[np.array([int(k) in self._open for k in key[starts]], dtype=bool)]
+            bad[cont] |= init[cont]
+            what = f"{self.init_key!r} is True (an episode starts)"
+        if count is not None and not bad.any():
+            bad[1:] = follows[1:] & (count[1:] != count[:-1] + 1)
+            what = f"{self.step_count_key!r} does not follow on from the step before"
+        if bad.any():
+            t = int(np.flatnonzero(bad)[0])
+            raise ValueError(
+                f"at step {t} of this chunk {what}, but the step before it in the same stream did not end an "
+                f"episode ({self.done_key} False). Without {self.traj_key}, RewardSmoothing takes a [T] chunk "
+                f"(or each row of a [B, T] batch) as one env's consecutive steps, so this looks like several "
+                f"envs' steps flattened together, which would be smoothed as one stream across the env boundary. "
+                f"Keep the trajectory ids under {self.traj_key} (torchrl collectors add them), or pass [B, T] "
+                f"batches, one env per row (layout='rows' or 'flat'); if an env was reset on purpose, mark the "
+                f"step before as done or call flush(rb) first"
+            )
+
+    def _stream_keys(self, flat: TensorDictBase, row: np.ndarray) -> tuple[bool, np.ndarray]:
+        """Whether streams are keyed by trajectory id, and which stream each step belongs to: its
+        trajectory id if the data has one, else its env row."""
         by_traj = self.traj_key in flat.keys(include_nested=True)
-        if self._by_traj is None:
-            self._by_traj = by_traj
-        elif by_traj != self._by_traj:
+        if self._by_traj is not None and by_traj != self._by_traj:
             raise ValueError(
                 f"RewardSmoothing saw data {'with' if by_traj else 'without'} {self.traj_key} after data "
                 f"{'with' if self._by_traj else 'without'} it; streams must be identified the same way throughout"
             )
-        return flat.get(self.traj_key).reshape(-1).cpu().numpy().astype(np.int64) if by_traj else row.astype(np.int64)
+        if not by_traj:
+            return False, row.astype(np.int64)
+        ids = flat.get(self.traj_key)
+        if ids.shape not in (flat.batch_size, flat.batch_size + (1,)):
+            raise ValueError(f"{self.traj_key} must have shape [N] or [N, 1] per step, got {tuple(ids.shape)}")
+        return True, ids.reshape(-1).cpu().numpy().astype(np.int64)
 
     def _group_streams(self, flat, key, rewards, done, row, batch_dims: int):
         """Make each stream's steps one contiguous run (they are, for collector batches);
@@ -276,7 +400,7 @@ class RewardSmoothing(Transform):
 
     def _sequence(self, key, rewards, done, row, N) -> "_Sequence":
         """The chunk as one flat sequence to smooth: every run of a continuing stream is
-        preceded by its open episode's context and pending steps."""
+        preceded by its open episode's context and pending steps (read, not yet removed)."""
         run_start = _run_starts(key, row)
         run_end = np.concatenate((run_start[1:] - 1, [len(key) - 1]))
         run_keys = key[run_start]
@@ -287,9 +411,10 @@ class RewardSmoothing(Transform):
         brk = np.zeros_like(done)
         brk[run_end] = ~done[run_end]  # an open run end: cut without an episode end
         src = np.arange(N)
+        consumed = tuple(int(k) for k in run_keys[has_state])
         ins_at, ins_rew, ins_first, ins_src = [], [], [], []
-        for k, s in zip(run_keys[has_state], run_start[has_state]):
-            ep = self._open.pop(int(k))
+        for k, s in zip(consumed, run_start[has_state]):
+            ep = self._open[k]
             ins_at.append(np.full(len(ep.rewards), s))
             ins_rew.append(ep.rewards)
             ins_first.append(ep.first)
@@ -308,6 +433,7 @@ class RewardSmoothing(Transform):
             run_start=run_start + np.searchsorted(at, run_start, side="left"),
             run_end=run_end + np.searchsorted(at, run_start, side="right"),
             run_keys=run_keys,
+            consumed=consumed,
         )
 
     def _final(self, seq: "_Sequence") -> tuple[np.ndarray, np.ndarray]:
@@ -323,23 +449,25 @@ class RewardSmoothing(Transform):
         """Release the same number of steps per env, holding back the surplus (at most
         ``future_radius`` steps per env) until the other envs catch up.
 
-        Returns the source rows to emit (env-major) and those to hold back."""
+        Returns the source rows to emit (env-major), those to hold back, and the held-back
+        rows per env (source rows; the new ``_ready``)."""
         none = np.zeros(0, dtype=np.int64)
         per_row = [np.concatenate((N + self._ready.get(b, none), out_src[out_row == b])) for b in range(rows)]
         n = min(len(p) for p in per_row)
         emit = np.concatenate([p[:n] for p in per_row]).astype(np.int64)
         held_rows = [p[n:] for p in per_row]
-        self._ready = {b: h for b, h in enumerate(held_rows) if len(h)}
-        return emit, np.concatenate(held_rows).astype(np.int64)
+        ready = {b: h for b, h in enumerate(held_rows) if len(h)}
+        return emit, np.concatenate(held_rows).astype(np.int64), ready
 
-    def _restore_store(self, source, smoothed, raw, keep_pending: np.ndarray, held: np.ndarray) -> None:
-        """Gather every step that stays held back into one new store, renumbering rows."""
+    def _restore_store(self, source, smoothed, raw, keep_pending: np.ndarray, held: np.ndarray, ready: dict) -> None:
+        """Gather every step that stays held back into one new store, renumbering rows
+        (``ready``: env row -> source rows of its held-back final steps)."""
         keep = np.concatenate((keep_pending, held)).astype(np.int64)
         new_row = np.full(len(smoothed), -1)
         new_row[keep] = np.arange(len(keep))
         for ep in self._open.values():
             ep.rows = new_row[ep.rows]
-        self._ready = {b: new_row[v] for b, v in self._ready.items()}
+        self._ready = {b: new_row[v] for b, v in ready.items()}
         if len(keep):
             self._store = _take(source, keep)
             self._store_smoothed = smoothed[keep]
@@ -347,17 +475,18 @@ class RewardSmoothing(Transform):
         else:
             self._store, self._store_smoothed, self._store_raw = None, np.zeros(0), np.zeros(0)
 
-    def _remember_open_episodes(self, R, Y, FIRST, SRC, final, closed, run_start, run_end, run_keys, N) -> np.ndarray:
+    def _remember_open_episodes(self, seq: "_Sequence", Y, final, closed, N) -> np.ndarray:
         """Record each still-open episode's context and pending steps; returns the source rows
         of all pending steps (including open episodes of streams absent from this chunk).
         Afterwards ``ep.rows`` hold source rows, renumbered by :meth:`_restore_store`."""
+        R, FIRST, SRC = seq.R, seq.FIRST, seq.SRC
         k_past = self.smoother.past_radius
         ema = self.smoother.kernel.is_recursive
         keep = []
         for ep in self._open.values():  # streams that did not step this time
             ep.rows = N + ep.rows
             keep.append(ep.rows)
-        for k, s, e in zip(run_keys, run_start, run_end):
+        for k, s, e in zip(seq.run_keys, seq.run_start, seq.run_end):
             if closed[e]:
                 continue  # the stream's last episode ended: nothing to carry
             firsts = np.flatnonzero(FIRST[s : e + 1])
@@ -378,23 +507,33 @@ class RewardSmoothing(Transform):
                 first=np.concatenate([ctx_f, FIRST[written_end : e + 1]]),
                 n_context=len(ctx_r),
                 rows=pend_src,
+                env=int(seq.ROW[e]),
             )
         return np.concatenate(keep).astype(np.int64) if keep else np.zeros(0, dtype=np.int64)
 
     # ------------------------------------------------------------------ flush
     def flush(self, rb=None) -> TensorDictBase | None:
-        """Write every pending step, treating each open episode as truncated at its last step.
+        """Write every pending step exactly once, treating each open episode as truncated at
+        its last step; the pending steps are cleared only once they are written.
 
         Args:
             rb: the replay buffer to write into (torchrl gives a transform no link to its
-                buffer); if ``None`` the steps are only returned.
+                buffer); if ``None`` the steps are only returned (and no longer pending).
 
         Returns:
-            The flushed steps as a flat ``[N]`` TensorDict, or ``None`` if nothing was pending.
+            The flushed steps, flat ``[n]`` (``[B, n]`` for ``layout="rows"``: each env's
+            steps in time order), or ``None`` if nothing was pending.
+
+        Raises:
+            ValueError: ``rb``'s storage does not match the layout (``ndim=2`` needs
+                ``layout="rows"``), or a smoothed reward overflows its dtype. Whatever
+                ``rb.extend`` raises propagates; in every case the steps stay pending.
         """
         if self._store is None:
-            self._open.clear()
+            self._open.clear()  # nothing pending (EMA, uniform_past): the open episodes are simply cut
+            self._ready, self._n_rows = {}, None
             return None
+        self._check_storage(rb)
         smoothed = self._store_smoothed.copy()
         eps = [e for e in self._open.values() if len(e.rows)]
         if eps:
@@ -405,22 +544,42 @@ class RewardSmoothing(Transform):
             pend = np.concatenate([np.arange(len(e.rewards)) >= e.n_context for e in eps])
             Y = self.smoother.smooth_segments(R, FIRST, LAST, np.zeros_like(LAST))
             smoothed[np.concatenate([e.rows for e in eps])] = Y[pend]
-        order = np.r_[np.concatenate(list(self._ready.values())) if self._ready else np.zeros(0, np.int64),
-                      np.concatenate([e.rows for e in eps]) if eps else np.zeros(0, np.int64)].astype(np.int64)
+        none = np.zeros(0, dtype=np.int64)
+        if self.layout == "rows":  # per env: its held-back final steps, then its pending ones
+            B = self._n_rows or 1 + max([e.env for e in eps] + list(self._ready))
+            per_env = [np.concatenate([self._ready.get(b, none)] + [e.rows for e in eps if e.env == b]) for b in range(B)]
+            if len({len(p) for p in per_env}) != 1:
+                raise ValueError(
+                    f"flush() cannot write [B, n] rows: the envs hold {[len(p) for p in per_env]} steps (a batch of "
+                    f"another shape was written); nothing was flushed"
+                )
+            order = np.concatenate(per_env).astype(np.int64)
+        else:
+            order = np.concatenate([*self._ready.values(), *[e.rows for e in eps], none]).astype(np.int64)
         out = self._write_rewards(_take((self._store,), order), smoothed[order], self._store_raw[order])
-        self._open.clear()
-        self._ready = {}
-        self._store, self._store_smoothed, self._store_raw = None, np.zeros(0), np.zeros(0)
-        return self._extend_passthrough(rb, out)
-
-    def _extend_passthrough(self, rb, data: TensorDictBase) -> TensorDictBase:
+        if self.layout == "rows":
+            out = out.reshape(B, len(order) // B)
         if rb is not None:
             self._passthrough = True
             try:
-                rb.extend(data)
+                rb.extend(out)
             finally:
                 self._passthrough = False
-        return data
+        self._open.clear()
+        self._ready, self._n_rows = {}, None
+        self._store, self._store_smoothed, self._store_raw = None, np.zeros(0), np.zeros(0)
+        return out
+
+    def _check_storage(self, rb) -> None:
+        """``rb``'s storage must take what the layout writes: ``[B, n]`` (ndim 2) or ``[n]`` (ndim 1)."""
+        ndim = getattr(getattr(rb, "storage", None), "ndim", None)
+        want = 2 if self.layout == "rows" else 1
+        if ndim is not None and ndim != want:
+            raise ValueError(
+                f"flush(rb): the buffer's storage has ndim={ndim}, but RewardSmoothing(layout={self.layout!r}) "
+                f"writes {'[B, n] rows (ndim=2)' if want == 2 else 'flat [n] steps (ndim=1)'}; use layout='rows' "
+                f"with an ndim=2 storage and 'auto' or 'flat' with an ndim=1 storage. Nothing was flushed"
+            )
 
     # ------------------------------------------------------------------ keys
     def _read_rewards(self, flat: TensorDictBase) -> np.ndarray:
@@ -431,30 +590,51 @@ class RewardSmoothing(Transform):
             raise ValueError(f"{self.reward_key} must have shape [N] or [N, 1] per step, got {tuple(r.shape)}")
         if not r.is_floating_point():
             raise ValueError(f"{self.reward_key} must be floating point, got {r.dtype}")
-        r = r.reshape(-1).detach().cpu().numpy().astype(np.float64)
+        r = r.detach().reshape(-1).to(device="cpu", dtype=torch.float64).numpy()  # any float dtype (bfloat16 too)
         if not np.all(np.isfinite(r)):
             raise ValueError(f"{self.reward_key} must be finite; found NaN or inf")
         return r
 
     def _read_done(self, flat: TensorDictBase) -> np.ndarray:
         keys = flat.keys(include_nested=True)
+        present = [k for k in (self.done_key, self.terminated_key, self.truncated_key) if k in keys]
+        if not present:
+            raise KeyError(
+                f"RewardSmoothing needs episode ends under {self.done_key} (or {self.terminated_key} / {self.truncated_key})"
+            )
+        for k in present:
+            shape = tuple(flat.get(k).shape)
+            if shape not in (tuple(flat.batch_size), tuple(flat.batch_size) + (1,)):
+                raise ValueError(
+                    f"{k} must have shape [N] or [N, 1] per step (one env per step), got {shape}: several entries "
+                    f"per step usually mean several envs (or agents) in one row, whose streams would be mixed; "
+                    f"pass [B, T] batches with one env per row, or flatten with trajectory ids under {self.traj_key}"
+                )
         if self.done_key in keys:
             return flat.get(self.done_key).reshape(-1).cpu().numpy().astype(bool)
-        if self.terminated_key in keys or self.truncated_key in keys:
-            d = np.zeros(flat.numel(), dtype=bool)
-            for k in (self.terminated_key, self.truncated_key):
-                if k in keys:
-                    d |= flat.get(k).reshape(-1).cpu().numpy().astype(bool)
-            return d
-        raise KeyError(
-            f"RewardSmoothing needs episode ends under {self.done_key} (or {self.terminated_key} / {self.truncated_key})"
-        )
+        d = np.zeros(flat.numel(), dtype=bool)
+        for k in present:
+            d |= flat.get(k).reshape(-1).cpu().numpy().astype(bool)
+        return d
+
+    def _as_reward(self, smoothed: np.ndarray, reward: torch.Tensor) -> torch.Tensor:
+        """``smoothed`` in ``reward``'s dtype, device and shape; refuses values the dtype cannot hold."""
+        out = torch.from_numpy(smoothed).to(dtype=reward.dtype)
+        if not bool(torch.isfinite(out).all()):
+            peak = float(np.max(np.abs(smoothed)))
+            raise ValueError(
+                f"smoothed {self.reward_key} overflow {reward.dtype}: a smoothed value reaches {peak:.6g} (the kernel "
+                f"mass clipped onto an episode's first or last step can exceed the largest reward); store the reward "
+                f"as float32 or float64, or rescale it. Nothing was written"
+            )
+        return out.to(device=reward.device).reshape(reward.shape)
 
     def _write_rewards(self, out: TensorDictBase, smoothed: np.ndarray, raw: np.ndarray) -> TensorDictBase:
         """``out`` is a fresh gather: its reward tensor becomes the raw copy, then the smoothed one is set."""
         reward = out.get(self.reward_key)
+        new = self._as_reward(smoothed, reward)
         out.set(self.raw_reward_key, reward)
-        out.set(self.reward_key, torch.from_numpy(smoothed).to(dtype=reward.dtype, device=reward.device).reshape(reward.shape))
+        out.set(self.reward_key, new)
         return out
 
     # ------------------------------------------------------------------ checkpoints
@@ -463,19 +643,22 @@ class RewardSmoothing(Transform):
         store = self._store
         return {
             "by_traj": self._by_traj,
+            "n_rows": self._n_rows,
             "store": None if store is None else {"batch_size": list(store.batch_size), "data": store.to_dict()},
             "store_smoothed": torch.from_numpy(self._store_smoothed.copy()),
             "store_raw": torch.from_numpy(np.asarray(self._store_raw, dtype=np.float64).copy()),
             "ready": {b: torch.from_numpy(v.copy()) for b, v in self._ready.items()},
             "open": {
                 k: {"rewards": torch.from_numpy(e.rewards.copy()), "first": torch.from_numpy(e.first.copy()),
-                    "n_context": e.n_context, "rows": torch.from_numpy(np.asarray(e.rows, dtype=np.int64).copy())}
+                    "n_context": e.n_context, "rows": torch.from_numpy(np.asarray(e.rows, dtype=np.int64).copy()),
+                    "env": e.env}
                 for k, e in self._open.items()
             },
         }
 
     def set_extra_state(self, state: dict) -> None:
         self._by_traj = state["by_traj"]
+        self._n_rows = state.get("n_rows")  # absent in checkpoints written before it existed
         st = state["store"]
         self._store = None if st is None else TensorDict(st["data"], batch_size=st["batch_size"])
         self._store_smoothed = state["store_smoothed"].numpy().copy()
@@ -483,7 +666,8 @@ class RewardSmoothing(Transform):
         self._ready = {int(b): v.numpy().copy() for b, v in state["ready"].items()}
         self._open = {
             int(k): _OpenEpisode(v["rewards"].numpy().astype(np.float64), v["first"].numpy().astype(bool),
-                                 int(v["n_context"]), v["rows"].numpy().astype(np.int64))
+                                 int(v["n_context"]), v["rows"].numpy().astype(np.int64),
+                                 int(v.get("env", 0 if self._by_traj else k)))
             for k, v in state["open"].items()
         }
 

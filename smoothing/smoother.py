@@ -25,7 +25,9 @@ class RewardSmoother:
             ``"uniform_future"`` (offsets ``[0, delta]``, default delta 5), ``"ema"``
             (``alpha``, default 0.33), ``"none"`` (identity), or ``"custom"`` (integer
             ``offsets`` and ``weights`` summing to 1).
-        gamma: discount in (0, 1] used by the return-preserving boundary (default 1).
+        gamma: discount in (0, 1] used by the return-preserving boundary (default 1); it
+            scales rewards moved ``past_radius`` steps later by ``gamma^-past_radius``, which
+            must stay below 1e300 (``gamma >= 10^(-300 / past_radius)``).
         boundary: ``"return_preserving"`` (default) or ``"nearest"``.
         **params: the kernel's own parameters (``sigma``, ``delta``, ``alpha``,
             ``offsets``/``weights``); a parameter another kernel takes is an error.
@@ -57,11 +59,19 @@ class RewardSmoother:
 
     Calling the smoother: ``s(rewards)`` with rewards of shape ``[T]`` or ``[T, 1]`` (one
     episode) or ``[B, T]`` / ``[B, T, 1]`` (one episode per row); a trailing dimension of
-    size 1 is the reward dimension, as in torchrl. ``s(rewards, done=done)``: ``done``
-    (bool, same shape) marks the last step of each episode, so a row is a stream of
-    several episodes and no kernel mass crosses an episode boundary; the end of a row is
-    an episode end too. numpy arrays and torch tensors are accepted and returned with the
-    same type, dtype, shape and device; the computation runs in float64 on the CPU.
+    size 1 is the reward dimension, as in torchrl. So a 2-D ``[n, 1]`` array is always one
+    episode of n steps, never n one-step episodes (those are ``[n, 1, 1]``, or pass ``done``).
+    ``s(rewards, done=done)``: ``done`` (bool, same shape) marks the last step of each
+    episode, so a row is a stream of several episodes and no kernel mass crosses an
+    episode boundary; the end of a row is an episode end too.
+
+    numpy arrays and torch tensors of any floating dtype (float16, bfloat16, float32,
+    float64) are accepted and returned with the same type, dtype, shape and device; the
+    computation runs in float64 on the CPU. It is not differentiable: a tensor that
+    requires grad is refused while grad mode is on (pass ``rewards.detach()``, or call under
+    ``torch.no_grad()``). Finite input gives finite output or a ``ValueError``: a smoothed
+    reward beyond the dtype's range (e.g. float16's 65504, reachable through the boundary
+    mass) is an error, not an inf.
     """
 
     def __init__(self, kernel: str = "gaussian", *, gamma: float = 1.0, boundary: str = "return_preserving", **params):
@@ -81,6 +91,13 @@ class RewardSmoother:
                 f"gamma must be greater than alpha for kernel 'ema' with boundary='return_preserving' "
                 f"(got gamma={gamma}, alpha={self.kernel.alpha}): the discount-corrected EMA weights "
                 f"(1 - alpha) (alpha / gamma)^k would not decay"
+            )
+        past = self.kernel.past_radius
+        if boundary == "return_preserving" and not self.kernel.is_recursive and past > 0 and -past * np.log10(gamma) > 300:
+            raise ValueError(
+                f"gamma={gamma:g} is too small for kernel '{self.kernel.name}' with boundary='return_preserving': "
+                f"a reward moved {int(past)} steps later is scaled by gamma^-{int(past)}, which must stay below "
+                f"1e300; use gamma >= {10 ** (-300 / past):.3g} (or boundary='nearest', which ignores gamma)"
             )
         self.gamma = gamma
         self.boundary = boundary
@@ -117,8 +134,7 @@ class RewardSmoother:
             raise ValueError(f"rewards must have a floating-point dtype, got {r.dtype}")
         shape = r.shape
         rows = _as_rows(r, shape, "rewards")
-        # a finite sum means finite entries (one fast pass); only an inf/NaN sum needs a closer look
-        if not np.isfinite(np.add.reduce(rows, axis=None)) and not np.all(np.isfinite(rows)):
+        if not _all_finite(rows):
             bad = np.argwhere(~np.isfinite(r.reshape(shape)))[0].tolist()
             raise ValueError(f"rewards must be finite; found NaN or inf at index {bad}")
         masks = [m for m in (done, terminated, truncated) if m is not None]
@@ -136,7 +152,7 @@ class RewardSmoother:
             out = self._smooth_rows_with_done(rows.astype(np.float64), d)
         else:
             out = self._smooth_episode_rows(rows.astype(np.float64, copy=False))
-        return restore(out.reshape(shape).astype(r.dtype, copy=False))
+        return restore(out.reshape(shape))
 
     # ------------------------------------------------------------------ internals
     def _smooth_rows_with_done(self, rows: np.ndarray, done: np.ndarray) -> np.ndarray:
@@ -228,11 +244,11 @@ class RewardSmoother:
         y = _correlate(r, w, origin=P - len(w) // 2)
         # Remove what leaked across segment cuts: for the step d before a segment's end, the
         # taps i > d read the next segment; for the step d after its start, taps i < -d.
-        if F:
-            M = np.array([[w[P + d + j] if d + j <= F else 0.0 for j in range(1, F + 1)] for d in range(F)])
+        if F:  # M[d, j - 1] = w[P + d + j] for d + j <= F
+            M = _leak_matrix(w[P + 1 :], F)
             _scatter(y, seg_last, -1, _gather(r, seg_last, np.arange(1, F + 1)) @ M.T, seg_len, sign=-1.0)
-        if P:
-            M = np.array([[w[P - d - j] if d + j <= P else 0.0 for j in range(1, P + 1)] for d in range(P)])
+        if P:  # M[d, j - 1] = w[P - d - j] for d + j <= P
+            M = _leak_matrix(w[:P][::-1], P)
             _scatter(y, seg_first, 1, _gather(r, seg_first, -np.arange(1, P + 1)) @ M.T, seg_len, sign=-1.0)
 
         is_first, is_last = first[seg_first], last[seg_last]
@@ -266,15 +282,21 @@ class RewardSmoother:
         starts = seg_first[1:]
         if len(starts):
             carry = y[starts - 1].copy()  # read all carries before writing any
-            _scatter(y, starts, 1, -carry[:, None] * powers, seg_len[1:])
+            _add_decay(y, starts, -carry, powers, seg_len[1:])
         if not rp and is_first.any():
             # the paper's code starts the recurrence at r~_{-1} = r_0
             s0 = seg_first[is_first]
-            apow = np.power(alpha, np.arange(1, K + 1))
-            _scatter(y, s0, 1, r[s0, None] * apow, seg_len[is_first])
+            _add_decay(y, s0, r[s0], np.power(alpha, np.arange(1, K + 1)), seg_len[is_first])
         if rp:
             y[last] /= 1.0 - alpha
         return y
+
+
+def _leak_matrix(taps: np.ndarray, n: int) -> np.ndarray:
+    """``M[d, j - 1] = taps[d + j - 1]`` where ``d + j <= n`` (else 0), for d in [0, n), j in [1, n]:
+    the taps of the step d from a cut that reach across it (``taps[k]`` is offset k + 1 away)."""
+    k = np.arange(n)[:, None] + np.arange(n)[None, :]
+    return np.where(k < n, taps[np.minimum(k, n - 1)], 0.0)
 
 
 _POOL: ThreadPoolExecutor | None = None
@@ -328,26 +350,70 @@ def _scatter(y: np.ndarray, base: np.ndarray, direction: int, values: np.ndarray
     y[idx] += sign * values[ok]
 
 
+def _all_finite(x: np.ndarray) -> bool:
+    """All entries finite: a finite float64 sum proves it in one fast pass (float16 input is
+    summed in float64, without overflow warnings); only an inf/NaN sum needs a closer look."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = np.add.reduce(x, axis=None, dtype=np.float64)
+    return bool(np.isfinite(total)) or bool(np.all(np.isfinite(x)))
+
+
+def _add_decay(y: np.ndarray, base: np.ndarray, coef: np.ndarray, powers: np.ndarray, seg_len: np.ndarray):
+    """``y[base[i] + d] += coef[i] * powers[d]`` for ``d < min(seg_len[i], len(powers))``, in
+    O(total steps) memory (a dense [segments, len(powers)] array can be huge for alpha near 1)."""
+    n = np.minimum(seg_len, len(powers))
+    seg = np.repeat(np.arange(len(base)), n)
+    d = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
+    y[base[seg] + d] += coef[seg] * powers[d]
+
+
 def _to_numpy(x, name: str):
-    """Return ``(array, restore)``, where ``restore`` maps a numpy result back to x's type."""
+    """Return ``(array, restore)``, where ``restore`` maps a float64 numpy result back to x's
+    type and dtype, raising ``ValueError`` if a value overflows that dtype (e.g. float16)."""
     try:
         import torch
     except ImportError:  # pragma: no cover - torch is a core dependency
         torch = None
     if torch is not None and isinstance(x, torch.Tensor):
         dtype, device = x.dtype, x.device
-        arr = x.detach().cpu().numpy()
+        if x.requires_grad and torch.is_grad_enabled():
+            raise ValueError(
+                f"{name} requires grad, but RewardSmoother computes in numpy and cannot keep the autograd "
+                f"graph; pass {name}.detach() (or call it under torch.no_grad())"
+            )
+        t = x.detach().cpu()
+        if t.is_floating_point() and dtype not in (torch.float16, torch.float32, torch.float64):
+            t = t.to(torch.float32)  # bfloat16 / float8: numpy has no such dtype; float32 holds them exactly
+        arr = t.numpy()
 
         def restore(a):
-            return torch.from_numpy(np.ascontiguousarray(a)).to(device=device, dtype=dtype)
+            out = torch.from_numpy(np.ascontiguousarray(a)).to(dtype=dtype)
+            _check_range(a, bool(torch.isfinite(out).all()), str(dtype).replace("torch.", ""), name)
+            return out.to(device=device)
 
         return arr, restore
-    if isinstance(x, np.ndarray):
-        return x, lambda a: a
-    if isinstance(x, (list, tuple)):
+    if isinstance(x, (np.ndarray, list, tuple)):
         arr = np.asarray(x)
-        return arr, lambda a: a
+
+        def restore(a):
+            with np.errstate(over="ignore", invalid="ignore"):
+                out = a.astype(arr.dtype, copy=False)
+            _check_range(a, _all_finite(out), str(arr.dtype), name)
+            return out
+
+        return arr, restore
     raise ValueError(f"{name} must be a numpy array or a torch tensor, got {type(x).__name__}")
+
+
+def _check_range(result: np.ndarray, finite: bool, dtype: str, name: str) -> None:
+    """Smoothing finite input must give finite output: refuse what the dtype cannot hold."""
+    if not finite:
+        peak = np.max(np.abs(result))
+        fix = "rescale them" if dtype == "float64" else f"pass {name} as float32 or float64, or rescale them"
+        raise ValueError(
+            f"smoothed {name} overflow {dtype}: a smoothed value reaches {peak:.6g} (the kernel mass clipped "
+            f"onto an episode's first or last step can exceed the largest input); {fix}"
+        )
 
 
 def _as_rows(r: np.ndarray, shape: tuple, name: str) -> np.ndarray:

@@ -70,7 +70,7 @@ def test_streaming_any_chunking_equals_offline_and_loses_nothing(which, boundary
     s = RewardSmoother(kind, boundary=boundary, gamma=0.99 if boundary == "return_preserving" else 1.0, **p)
     r, done, traj = make_stream(B, T, p_done, seed)
     ids = np.arange(B * T).reshape(B, T)
-    transform = RewardSmoothing(s)
+    transform = RewardSmoothing(s, layout="rows" if layout == "rows_ndim2" else "auto")  # [B, T] rows need layout="rows"
     rb = ReplayBuffer(storage=LazyTensorStorage(B * T + 10, ndim=2 if layout == "rows_ndim2" else 1), transform=transform)
     rng = np.random.default_rng(seed + 1)
     if layout == "ragged_envs":  # each chunk: a random subset of envs, each with its own number of steps
@@ -114,7 +114,7 @@ def test_streaming_any_chunking_equals_offline_and_loses_nothing(which, boundary
 def test_past_looking_kernels_have_no_delay(kind, p):
     r, done, traj = make_stream(2, 50, 0.0, 0)
     done[:, -1] = False
-    rb = ReplayBuffer(storage=LazyTensorStorage(200, ndim=2), transform=RewardSmoothing(RewardSmoother(kind, **p)))
+    rb = ReplayBuffer(storage=LazyTensorStorage(200, ndim=2), transform=RewardSmoothing(RewardSmoother(kind, **p), layout="rows"))
     rb.extend(chunk(r, done, traj, np.arange(100).reshape(2, 50), slice(0, 50), False))
     assert len(rb) == 100
 
@@ -141,7 +141,7 @@ def test_state_dict_resumes_without_losing_or_repeating_steps():
     s = RewardSmoother("uniform", delta=9)
     r, done, traj = make_stream(2, 80, 0.03, 5)
     ids = np.arange(160).reshape(2, 80)
-    first = RewardSmoothing(s)
+    first = RewardSmoothing(s, layout="rows")
     rb = ReplayBuffer(storage=LazyTensorStorage(400, ndim=2), transform=first)
     for t0 in range(0, 40, 6):
         rb.extend(chunk(r, done, traj, ids, slice(t0, min(t0 + 6, 40)), False))
@@ -150,7 +150,7 @@ def test_state_dict_resumes_without_losing_or_repeating_steps():
     buf = io.BytesIO()
     torch.save(rb.state_dict(), buf)
     buf.seek(0)
-    second = RewardSmoothing(s)
+    second = RewardSmoothing(s, layout="rows")
     rb2 = ReplayBuffer(storage=LazyTensorStorage(400, ndim=2), transform=second)
     rb2.load_state_dict(torch.load(buf, weights_only=True))  # plain tensors only
     assert second.pending_steps == first.pending_steps > 0
