@@ -2,7 +2,7 @@
 
     python benchmarks/checkpoint_speed.py [--steps 20000] [--every 5000] [--capacity 20000] [--size 64]
 
-A DreamerV3 replay (``backends.dreamer.replay.make_replay``, Gaussian smoothing on write) is filled
+A DreamerV3 replay (``backends.common.replay.make_replay`` with DreamerV3's windows, Gaussian smoothing on write) is filled
 with pixel steps (uint8 [3, size, size] observations at the root and in ``next``, as the backend
 stores them); after every ``--every`` steps both ways checkpoint it through
 ``backends.common.checkpoint.save`` (atomic swap, fsync) into their own run directory, one after the
@@ -24,7 +24,15 @@ from tensordict import TensorDict
 from dreamsmooth import RewardSmoother
 from dreamsmooth.backends.common import checkpoint
 from dreamsmooth.backends.common.replay_log import ReplayLog
-from dreamsmooth.backends.dreamer.replay import make_replay
+from dreamsmooth.backends.common.agent import TrainSpec
+from dreamsmooth.backends.common.replay import make_replay as _make_replay
+
+
+def make_replay(capacity, smoother, batch_size, length):
+    """DreamerV3's replay: windows of ``length`` steps of one stream, across episode ends."""
+    spec = TrainSpec(capacity=capacity, batch_size=batch_size, length=length, across_episodes=True,
+                     obs_keys=("pixels",), learning_starts=0, update_ratio=1.0)
+    return _make_replay(spec, capacity, smoother)
 
 
 def chunk(g0: int, n: int, size: int) -> TensorDict:

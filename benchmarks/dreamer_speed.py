@@ -68,9 +68,12 @@ def smoothing_share(cfg, reps):
     tiny full update per 16 policy steps (the tiny train ratio): the loop's smoothing share."""
     from tensordict import TensorDict
 
-    from dreamsmooth.backends.dreamer.replay import make_replay
+    from dreamsmooth.backends.common.agent import TrainSpec
+    from dreamsmooth.backends.common.replay import make_replay
 
-    rb, _ = make_replay(100_000, RewardSmoother("gaussian", sigma=3.0), cfg.batch_size, cfg.batch_length)
+    spec = TrainSpec(capacity=100_000, batch_size=cfg.batch_size, length=cfg.batch_length, across_episodes=True,
+                     obs_keys=("observation",), learning_starts=0, update_ratio=1.0)
+    rb, _ = make_replay(spec, 100_000, RewardSmoother("gaussian", sigma=3.0))
     chunk = 16
     n_chunks = 200
     t0 = time.perf_counter()

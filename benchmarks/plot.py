@@ -58,9 +58,7 @@ KERNEL_LABELS = {
     "ema": "EMA",
     "custom": "Custom",
 }
-SCORE, RETURN = "eval/score", "eval/return"
-#: other names backends use for the mean raw evaluation return
-RETURN_ALIASES = ("eval/return_raw",)
+from dreamsmooth.backends.common.metrics import ENV_STEPS, EVAL_RETURN as RETURN, EVAL_SCORE as SCORE  # noqa: E402
 
 
 # ---------------------------------------------------------------------------- loading
@@ -105,9 +103,6 @@ def find_runs(root: str | pathlib.Path) -> list[Run]:
         if not all(k in cfg for k in ("algo", "env", "smooth", "seed")):
             continue
         metrics = pd.read_csv(run_dir / "metrics.csv")
-        for alias in RETURN_ALIASES:
-            if RETURN not in metrics and alias in metrics:
-                metrics[RETURN] = metrics[alias]
         runs.append(Run(run_dir, cfg, metrics))
     return runs
 
@@ -191,14 +186,30 @@ def _grid(n: int, size=(4.5, 3.4)):
 
 # ---------------------------------------------------------------------------- figures
 
+def x_key(runs: list[Run]) -> str:
+    """Environment frames (``env_steps``: agent steps x action repeat, the paper's x-axis) where
+    every run logs them, else agent steps (``step``)."""
+    return ENV_STEPS if all(ENV_STEPS in r.metrics for r in runs) else "step"
+
+
 def seed_curves(runs: list[Run], key: str) -> pd.DataFrame:
-    """Steps x seeds table of ``key`` (NaN where a seed has no value at a step)."""
-    cols = {}
+    """x x seeds table of ``key`` (NaN where a seed has no value at an x; x from :func:`x_key`)."""
+    cols, x = {}, x_key(runs)
     for r in runs:
         if key in r.metrics:
-            s = r.metrics[["step", key]].dropna().groupby("step")[key].last()
+            s = r.metrics[[x, key]].dropna().groupby(x)[key].last()
             cols[f"{r.seed}:{r.path}"] = s
     return pd.DataFrame(cols).sort_index()
+
+
+def _is_task_score(runs: list[Run]) -> bool:
+    """Whether ``eval/score`` is a task metric (it equals the return for envs without one)."""
+    for r in runs:
+        if SCORE in r.metrics and RETURN in r.metrics:
+            both = r.metrics[[SCORE, RETURN]].dropna()
+            if len(both) and not np.allclose(both[SCORE], both[RETURN]):
+                return True
+    return False
 
 
 def plot_learning_curves(runs: list[Run], out_dir: pathlib.Path) -> list[pathlib.Path]:
@@ -218,8 +229,8 @@ def plot_learning_curves(runs: list[Run], out_dir: pathlib.Path) -> list[pathlib
             ax.fill_between(steps, table.min(axis=1).to_numpy(), table.max(axis=1).to_numpy(),
                             color=colors[method], alpha=0.2, linewidth=0)
         ax.set_title(env)
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel("task score" if key == SCORE else "episode return (raw reward)")
+        ax.set_xlabel("environment frames" if x_key(env_runs) == ENV_STEPS else "agent steps")
+        ax.set_ylabel("task score" if key == SCORE and _is_task_score(env_runs) else "episode return (raw reward)")
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize="small")
@@ -324,7 +335,7 @@ def plot_prediction_rates(runs: list[Run], out_dir: pathlib.Path) -> list[pathli
 
 def final_scores_table(runs: list[Run]) -> str:
     """Markdown table: final score per env and method, median and [min, max] over seeds."""
-    lines = ["| env | method | final score (median) | range over seeds | seeds | env steps |",
+    lines = ["| env | method | final score (median) | range over seeds | seeds | agent steps |",
              "|---|---|---|---|---|---|"]
     for env, env_runs in _by_env(runs).items():
         key = score_key(env_runs)
@@ -338,7 +349,7 @@ def final_scores_table(runs: list[Run]) -> str:
             if not finals:
                 lines.append(f"| {env} | {method} | n/a | | {len(mruns)} | |")
                 continue
-            what = "score" if key == SCORE else "return"
+            what = "score" if key == SCORE and _is_task_score(mruns) else "return"
             lines.append(f"| {env} | {method} | {np.median(finals):.4g} ({what}) | "
                          f"[{min(finals):.4g}, {max(finals):.4g}] | {len(finals)} | "
                          f"{min(steps)}" + (f"-{max(steps)}" if max(steps) != min(steps) else "") + " |")

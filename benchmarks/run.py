@@ -42,6 +42,8 @@ if str(HERE) not in sys.path:
 
 #: Top-level keys every run has (conf/config.yaml), with the condition each must satisfy.
 RUN_KEYS = ("seed", "steps", "eval_every", "eval_episodes", "checkpoint_every", "device", "logger")
+#: Optional top-level keys the training loop reads (dreamsmooth.backends.common.loop).
+LOOP_KEYS = ("log_every", "checkpoint_minutes")
 #: Config subtrees that define what a run computes; a run dir is resumed only if they match.
 IDENTITY_KEYS = ("algo", "env", "smooth", "seed")
 #: Observation keys an env may provide (dreamsmooth.envs observation_spec).
@@ -91,7 +93,7 @@ def isolate_config_store() -> None:
     imported (and launchers restore that state per job); call this before composing in-process
     again (tests, notebooks)."""
     repo = ConfigStore.instance().repo
-    for key in ("algo", "smooth", *RUN_KEYS, "threads", "progress", "plot"):
+    for key in ("algo", "smooth", *RUN_KEYS, *LOOP_KEYS, "threads", "progress", "plot"):
         repo.pop(key, None)
     env = repo.get("env")
     if isinstance(env, dict):
@@ -148,18 +150,15 @@ def _check_int(cfg: DictConfig, key: str, minimum: int) -> None:
 
 
 def resolve_device(value: str) -> str:
-    """``auto`` -> ``cuda`` when available else ``cpu``; otherwise checked as a torch device."""
-    if value == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
+    """``auto`` -> ``cuda`` when available else ``cpu``; otherwise checked as a torch device
+    (:func:`dreamsmooth.backends.common.devices.resolve_device`, which every backend uses)."""
+    from dreamsmooth.backends.common.devices import resolve_device as _resolve
+
     try:
-        device = torch.device(value)
-    except (RuntimeError, TypeError) as e:
-        raise ConfigError(f"device: {value!r} is not a device; allowed values: auto, cpu, cuda, cuda:<index>") from e
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ConfigError(f"device: {value!r} requested but CUDA is not available; allowed values: auto, cpu")
-    if device.type not in ("cpu", "cuda"):
-        raise ConfigError(f"device: {value!r}; allowed values: auto, cpu, cuda, cuda:<index>")
-    return str(value)
+        _resolve(value)
+    except ValueError as e:
+        raise ConfigError(str(e)) from e
+    return "cuda" if value == "auto" and torch.cuda.is_available() else ("cpu" if value == "auto" else str(value))
 
 
 def observation_keys(env_cfg: DictConfig, known: list[str]) -> list[str]:
@@ -220,6 +219,12 @@ def validate(cfg: DictConfig, build_env: bool = True) -> Callable:
     _check_int(cfg, "checkpoint_every", 1)
     if "threads" in cfg:
         _check_int(cfg, "threads", 0)
+    if "log_every" in cfg:
+        _check_int(cfg, "log_every", 1)
+    if "checkpoint_minutes" in cfg:
+        value = cfg.get("checkpoint_minutes")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:
+            raise ConfigError(f"checkpoint_minutes: must be a number > 0, got {value!r}")
     try:
         loggers = _parse_backends(cfg.logger)
     except ValueError as e:
@@ -276,7 +281,7 @@ def prepare_run_dir(cfg: DictConfig, run_dir: pathlib.Path) -> bool:
 class ProgressBar:
     """tqdm bar of env steps with the last return; installed as the common.progress reporter."""
 
-    RETURN_KEYS = ("eval/return", "eval/return_raw", "train/return_raw")
+    RETURN_KEYS = ("eval/return", "train/return")
 
     def __init__(self, total: int, initial: int, enabled: bool = True) -> None:
         from tqdm.auto import tqdm
@@ -309,15 +314,18 @@ class ProgressBar:
 
 def results_table(run_dir: pathlib.Path, final: dict | None, max_rows: int = 10) -> str:
     """Markdown: the last evaluations of the run and the metrics ``train()`` returned."""
+    from dreamsmooth.backends.common import metrics
+
     lines = [f"# {run_dir}", ""]
     path = run_dir / "metrics.csv"
     rows = []
     if path.exists():
         with open(path, newline="") as f:
-            rows = [r for r in csv.DictReader(f) if r.get("eval/return") or r.get("eval/return_raw")]
+            rows = [r for r in csv.DictReader(f) if r.get(metrics.EVAL_RETURN)]
     if rows:
-        cols = ["step"] + [c for c in rows[0] if c in ("eval/return", "eval/return_raw", "eval/score", "eval/return_smoothed")
-                           or (c.startswith("eval/") and c.endswith(("rate/all", "false_positive_rate")))]
+        shown = (metrics.ENV_STEPS, metrics.EVAL_RETURN, metrics.EVAL_SCORE, metrics.EVAL_RETURN_SMOOTHED,
+                 metrics.EVAL_RATE_ALL, metrics.EVAL_FALSE_POSITIVE_RATE)
+        cols = ["step"] + [c for c in shown if c in rows[0]]
         lines += ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
         for r in rows[-max_rows:]:
             lines.append("| " + " | ".join(_fmt(r.get(c, "")) for c in cols) + " |")
@@ -400,6 +408,9 @@ def main(cfg: DictConfig) -> dict[str, float]:
     except ConfigError as e:
         print(f"config error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
+    except KeyboardInterrupt as e:  # the loop checkpoints on SIGINT/SIGTERM and says so
+        print(f"\ninterrupted: {e}" if str(e) else "\ninterrupted", file=sys.stderr)
+        raise SystemExit(130) from None
 
 
 if __name__ == "__main__":

@@ -132,6 +132,7 @@ def make(
         extra_transforms=[ThresholdRewardSource(0.0, negative=True)],
     )
     env.max_episode_steps = -(-max_frames // repeat)  # an upper bound: game over comes first
+    env.action_repeat = int(repeat)
     return env
 
 

@@ -203,7 +203,10 @@ def flat_float32(parts: Sequence[np.ndarray]) -> np.ndarray:
 
 
 def as_env(env: EnvBase, name: str, options: dict) -> EnvBase:
-    """Tags the env with its registry name and options (for run configs)."""
+    """Tags the env with its registry name and options (for run configs) and ``action_repeat``
+    (environment frames per agent step; 1 unless the family set it)."""
+    if not isinstance(getattr(env, "action_repeat", None), int):
+        env.action_repeat = 1
     env.dreamsmooth_name = name
     env.dreamsmooth_options = dict(options)
     return env

@@ -210,6 +210,7 @@ def make(
     # the suite's time limit in control steps, over the repeat (1000 // 2 = 500 for every task here)
     limit = dm_env._step_limit  # noqa: SLF001
     env.max_episode_steps = -(-int(limit) // action_repeat) if limit != float("inf") else None
+    env.action_repeat = int(action_repeat)
     return env
 
 

@@ -197,6 +197,7 @@ def make(
     }
     env = gym_to_torchrl(gym_env, info_keys=info, pixels=pixels, seed=seed, device=device)
     env.max_episode_steps = ENV_STEPS // ACTION_REPEAT
+    env.action_repeat = ACTION_REPEAT
     return env
 
 

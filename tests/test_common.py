@@ -9,7 +9,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from dreamsmooth.backends.common import checkpoint, diagnostics, episode_stats, progress
+from dreamsmooth.backends.common import checkpoint, diagnostics, progress
 from dreamsmooth.backends.common.run_logger import RunLogger
 
 
@@ -163,47 +163,6 @@ def test_rng_state_restores_all_generators():
     first = (random.random(), np.random.rand(), torch.rand(1).item())
     checkpoint.restore_rng(state)
     assert (random.random(), np.random.rand(), torch.rand(1).item()) == first
-
-
-# ---------------------------------------------------------------- episode_stats
-
-def _batch(reward, done, raw=None, traj=None):
-    reward = torch.tensor(reward, dtype=torch.float32)[..., None]
-    td = {"next": {"reward": reward, "done": torch.tensor(done)[..., None]}}
-    if raw is not None:
-        td["next"]["reward_raw"] = torch.tensor(raw, dtype=torch.float32)[..., None]
-    if traj is not None:
-        td["collector"] = {"traj_ids": torch.tensor(traj)}
-    return TensorDict(td, batch_size=reward.shape[:-1])
-
-
-def test_episode_stats_across_batches_two_envs():
-    stats = episode_stats.EpisodeStats()
-    b1 = _batch(reward=[[0.5, 0.5, 0.0], [0.0, 1.0, 1.0]], raw=[[0, 1, 0], [0, 2, 0]],
-                done=[[False, True, False], [False, False, False]])
-    eps = stats.update(b1)
-    assert eps == [{"return_raw": 1.0, "length": 2.0, "return_smoothed": 1.0}]
-    b2 = _batch(reward=[[0.25, 0.0], [0.0, 0.0]], raw=[[1, 0], [0, 0]],
-                done=[[False, True], [True, False]])
-    eps = stats.update(b2)
-    # env 0: steps 3-5 of the stream; env 1: 4 steps spanning both batches
-    assert eps == [{"return_raw": 1.0, "length": 3.0, "return_smoothed": 0.25},
-                   {"return_raw": 2.0, "length": 4.0, "return_smoothed": 2.0}]
-    assert episode_stats.summarize(eps) == {"train/episodes": 2.0, "train/return_raw": 1.5,
-                                            "train/return_smoothed": 1.125, "train/episode_length": 3.5}
-    assert episode_stats.summarize([]) == {}
-
-
-def test_episode_stats_flat_traj_ids_and_state_dict():
-    # interleaved flat steps of trajectories 7 and 8 (as a replay-buffer transform may write them)
-    b = _batch(reward=[1.0, 10.0, 2.0, 20.0], done=[False, False, True, False], traj=[7, 8, 7, 8])
-    stats = episode_stats.EpisodeStats()
-    assert stats.update(b) == [{"return_raw": 3.0, "length": 2.0}]
-    restored = episode_stats.EpisodeStats()
-    restored.load_state_dict(stats.state_dict())
-    b2 = _batch(reward=[5.0], done=[True], traj=[8])
-    assert restored.update(b2) == [{"return_raw": 35.0, "length": 3.0}]
-    assert episode_stats.episode_returns(b2) == [{"return_raw": 5.0, "length": 1.0}]
 
 
 def test_checkpoint_buffer_with_reward_smoothing_transform(tmp_path):

@@ -480,7 +480,7 @@ def test_hydra_algo_config_gives_the_presets():
 
     from omegaconf import OmegaConf
 
-    from dreamsmooth.backends.dreamer.loop import model_config
+    from dreamsmooth.backends.dreamer.agent import model_config
 
     algo = OmegaConf.load(pathlib.Path(__file__).parents[1] / "benchmarks" / "conf" / "algo" / "dreamer.yaml")
     assert algo.name == "dreamer" and algo.entry == "dreamsmooth.backends.dreamer:train" and algo.preset == "tiny"

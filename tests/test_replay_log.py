@@ -14,7 +14,8 @@ from tensordict import TensorDict
 from dreamsmooth import RewardSmoother
 from dreamsmooth.backends.common import checkpoint
 from dreamsmooth.backends.common.replay_log import ReplayLog
-from dreamsmooth.backends.dreamer.replay import make_replay
+from dreamsmooth.backends.common.agent import TrainSpec
+from dreamsmooth.backends.common.replay import make_replay
 
 EPISODE = 50
 SIGMA = 2.0
@@ -46,7 +47,9 @@ def _chunk(g0: int, n: int) -> TensorDict:
 
 
 def _buffer(capacity: int):
-    rb, transform = make_replay(capacity, RewardSmoother("gaussian", sigma=SIGMA), 4, 8)
+    spec = TrainSpec(capacity=capacity, batch_size=4, length=8, across_episodes=True, obs_keys=("observation",),
+                     learning_starts=0, update_ratio=1.0)
+    rb, transform = make_replay(spec, capacity, RewardSmoother("gaussian", sigma=SIGMA))
     return rb, transform
 
 

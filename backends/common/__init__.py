@@ -1,13 +1,21 @@
-"""Shared run infrastructure for every backend.
+"""What every backend shares: the one training loop and its parts.
 
+- :mod:`.loop`: ``train(cfg, run_dir, build_agent)``, the training loop of every backend;
+- :mod:`.agent`: the agent protocol (``act``, ``update``, ``predict_rewards``, ``state_dict``) and
+  :class:`~.agent.TrainSpec` (what an agent samples and when it learns);
+- :mod:`.collect`: lockstep collection from several envs with the agent's recurrent state;
+- :mod:`.replay`: the replay buffer with :class:`dreamsmooth.RewardSmoothing` on its write path;
+- :mod:`.evaluate`: evaluation episodes and the reward diagnostics;
+- :mod:`.schedules`: ``Every`` / ``Ratio``, checkpointable;
+- :mod:`.metrics`: the names of every logged metric;
+- :mod:`.devices`: ``device=auto|cpu|cuda|cuda:N``;
 - :mod:`.run_logger`: :class:`~.run_logger.RunLogger` (``metrics.csv`` + TensorBoard/W&B, resumable);
 - :mod:`.diagnostics`: reward-prediction rates (the paper's Fig. 6) and per-episode reward curves;
-- :mod:`.checkpoint`: atomic checkpoints with replay buffers, RNG state;
-- :mod:`.episode_stats`: raw and smoothed episode returns from collector batches;
-- :mod:`.progress`: env-step progress reporting to the harness's progress bar.
+- :mod:`.checkpoint`: atomic checkpoints, RNG state; :mod:`.replay_log`: incremental replay checkpoints;
+- :mod:`.progress`: progress reporting to the harness's progress bar.
 """
 
-from . import checkpoint, diagnostics, episode_stats, progress, run_logger
+from . import checkpoint, diagnostics, metrics, progress, run_logger
 from .run_logger import RunLogger
 
-__all__ = ["RunLogger", "checkpoint", "diagnostics", "episode_stats", "progress", "run_logger"]
+__all__ = ["RunLogger", "checkpoint", "diagnostics", "metrics", "progress", "run_logger"]

@@ -14,13 +14,7 @@ Resuming: ``RunLogger(run_dir, resume=True, resume_step=N)`` keeps the existing 
 logged after the checkpoint and will be logged again), and appends. TensorBoard events with
 step > N are purged the same way.
 
-Metric names used by the harness (``benchmarks/plot.py``), logged with ``step`` = env steps:
-
-- ``eval/return``: mean raw (unsmoothed) episode return over the evaluation episodes;
-- ``eval/score`` (optional): the env's task metric (goals reached, tasks completed, Crafter score);
-- ``train/return_raw``, ``train/return_smoothed``, ``train/episode_length``: see
-  :mod:`dreamsmooth.backends.common.episode_stats`;
-- ``fps``: env steps per second (optional).
+Metric names: :mod:`dreamsmooth.backends.common.metrics` (``step`` = agent steps).
 """
 
 from __future__ import annotations

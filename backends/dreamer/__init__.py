@@ -1,12 +1,27 @@
 """DreamerV3 backend (torchrl 0.15 pieces + the 2023 reference's settings) with reward smoothing.
 
-Entry point: :func:`train` (``dreamsmooth.backends.dreamer:train``, defined in ``loop``). Modules:
+Entry point: :func:`train` (``dreamsmooth.backends.dreamer:train``): the common training loop
+(:mod:`dreamsmooth.backends.common.loop`) with the :class:`~.agent.Dreamer` agent. Modules:
 ``presets`` (settings: ``paper`` and ``tiny``), ``dists`` (two-hot, one-hot, normal heads),
-``networks`` (encoder, decoder, RSSM), ``world_model``, ``behavior`` (imagination, actor, critic),
-``agent`` (updates, acting), ``replay`` (torchrl buffer with RewardSmoothing on write), ``loop``
-(the training loop, logs, checkpoints).
+``layers`` and ``networks`` (encoder, decoder, RSSM), ``world_model``, ``behavior`` (imagination,
+actor, critic), ``agent`` (updates, acting, the loop's agent protocol), ``batch`` (replay windows ->
+the world model's batch, action mapping).
 """
 
-from .loop import train
+from dreamsmooth.backends.common.loop import train as _train
 
-__all__ = ["train"]
+from .agent import Dreamer, build_agent
+
+
+#: action kinds the agent handles (the parametrised backend tests read these)
+ACTIONS = ("continuous", "discrete")
+#: observation keys it can use
+OBSERVATIONS = ("observation", "pixels")
+
+
+def train(cfg, run_dir) -> dict[str, float]:
+    """Train (or resume) DreamerV3 on the harness config ``cfg`` in ``run_dir``; final metrics."""
+    return _train(cfg, run_dir, build_agent)
+
+
+__all__ = ["ACTIONS", "OBSERVATIONS", "Dreamer", "build_agent", "train"]

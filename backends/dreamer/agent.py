@@ -6,7 +6,7 @@ import torch
 from torch import nn
 
 from .behavior import ActorCritic
-from .presets import PRECISIONS, DreamerConfig
+from .presets import PRECISIONS, DreamerConfig, make_config
 from .world_model import WorldModel
 
 
@@ -55,7 +55,7 @@ class DreamerAgent(nn.Module):
         else:
             for p, g in zip(params, grads):
                 p.grad = g
-        norm = torch.nn.utils.clip_grad_norm_(params, clip) if clip else torch.zeros(())
+        norm = torch.nn.utils.clip_grad_norm_(params, clip) if clip else torch.zeros((), device=params[0].device)
         opt.step()
         return float(norm)
 
@@ -115,7 +115,7 @@ class DreamerAgent(nn.Module):
     @torch.no_grad()
     def initial_state(self, batch: int) -> dict:
         stoch, deter = (x.clone() for x in self.wm.rssm.initial((batch,)))
-        return {"stoch": stoch, "deter": deter, "action": torch.zeros(batch, self.action_dim)}
+        return {"stoch": stoch, "deter": deter, "action": torch.zeros(batch, self.action_dim, device=deter.device)}
 
     @torch.no_grad()
     def act(self, obs: dict, is_first: torch.Tensor, state: dict, explore: bool = True) -> tuple[torch.Tensor, dict, torch.Tensor]:
@@ -131,3 +131,105 @@ class DreamerAgent(nn.Module):
         if not self.discrete:
             action = action.clamp(-1.0, 1.0)
         return action, {"stoch": stoch, "deter": deter, "action": action}, pred_reward
+
+
+# ---------------------------------------------------------------------- the loop's agent protocol
+_NOT_OBS = {"reward_source", "is_init", "done", "terminated", "truncated"}
+def _not_settings() -> set[str]:
+    """algo keys that are the harness's or the loop's, not DreamerV3 settings."""
+    from dreamsmooth.backends.registry import SHARED_ALGO_KEYS
+
+    return set(SHARED_ALGO_KEYS) | {"size"}
+
+
+def obs_shapes_of(env) -> dict[str, tuple]:
+    """Observation keys the agent uses: float vectors [D] and uint8 images [C, H, W]."""
+    shapes = {}
+    spec = env.observation_spec
+    for key in spec.keys():
+        if key in _NOT_OBS or not isinstance(key, str):
+            continue
+        leaf = spec[key]
+        if not hasattr(leaf, "dtype") or leaf.dtype is None:
+            continue
+        shape = tuple(leaf.shape)
+        if leaf.dtype == torch.uint8 and len(shape) == 3:
+            shapes[key] = shape
+        elif leaf.dtype.is_floating_point and len(shape) == 1:
+            shapes[key] = shape
+    if not shapes:
+        raise ValueError(f"DreamerV3 needs float vector or uint8 [C, H, W] observations; the env has {list(spec.keys())}")
+    return shapes
+
+
+def model_config(cfg) -> DreamerConfig:
+    """The :class:`DreamerConfig` of a harness config: ``algo.preset`` with the non-null ``algo``
+    keys as overrides, for ``env.name``'s family."""
+    from dreamsmooth.backends.common.config import cfg_get
+
+    algo = cfg.algo
+    overrides = {k: v for k, v in dict(algo).items() if k not in _not_settings() and v is not None}
+    env_name = cfg_get(cfg.env, "name") if cfg_get(cfg, "env") is not None else None
+    return make_config(cfg_get(algo, "preset", "tiny"), size=cfg_get(algo, "size"), env_name=env_name, **overrides)
+
+
+class Dreamer:
+    """DreamerV3 behind the loop's agent protocol (:mod:`dreamsmooth.backends.common.agent`):
+    :class:`DreamerAgent` (networks, losses, updates) plus the action mapping and the carried
+    RSSM state of acting."""
+
+    def __init__(self, obs_shapes: dict[str, tuple], action_spec, cfg: DreamerConfig, device):
+        from .batch import ActionCodec
+
+        from dreamsmooth.backends.common.agent import TrainSpec
+
+        self.cfg, self.device = cfg, torch.device(device)
+        self.codec = ActionCodec(action_spec)
+        self.obs_keys = list(obs_shapes)
+        self.model = DreamerAgent(obs_shapes, self.codec.dim, self.codec.discrete, cfg).to(self.device)
+        self.spec = TrainSpec(
+            capacity=int(cfg.replay_size), batch_size=cfg.batch_size, length=cfg.batch_length,
+            across_episodes=True, obs_keys=tuple(obs_shapes), learning_starts=int(cfg.prefill),
+            update_ratio=cfg.updates_per_policy_step, collect_steps=int(cfg.collect_chunk),
+            num_envs=int(cfg.num_envs), storage=cfg.replay_storage)
+
+    def initial_state(self, batch: int) -> dict:
+        return self.model.initial_state(batch)
+
+    def act(self, obs, state, explore: bool):
+        action, state, _ = self.model.act({k: obs.get(k) for k in self.obs_keys},
+                                          obs.get("is_init").reshape(-1).bool(), state, explore=explore)
+        return self.codec.to_env(action), state
+
+    def update(self, batch) -> dict[str, float]:
+        from .batch import to_batch
+
+        return self.model.train_step(to_batch(batch, self.obs_keys, self.codec))
+
+    def predict_rewards(self, episode) -> torch.Tensor:
+        from .batch import to_batch
+
+        was_training = self.model.training
+        self.model.eval()
+        try:
+            with autocast(self.cfg, self.device):
+                return self.model.wm.predicted_rewards(to_batch(episode.unsqueeze(0), self.obs_keys, self.codec))[0].float()
+        finally:
+            self.model.train(was_training)
+
+    def state_dict(self) -> dict:
+        return {"model": self.model.state_dict(), "optim": self.model.optim_state_dict(), "carry": self.model._carry}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.model.load_state_dict(state["model"])
+        self.model.load_optim_state_dict(state["optim"])
+        carry = state.get("carry")
+        self.model._carry = None if carry is None else tuple(x.to(self.device) for x in carry)
+
+
+def build_agent(cfg, env, device) -> Dreamer:
+    """The DreamerV3 agent for the harness config ``cfg`` and an env like ``env``."""
+    dcfg = model_config(cfg)
+    if dcfg.threads:
+        torch.set_num_threads(int(dcfg.threads))
+    return Dreamer(obs_shapes_of(env), env.action_spec, dcfg, device)

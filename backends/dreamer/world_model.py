@@ -52,6 +52,15 @@ class WorldModel(nn.Module):
             out = out.index_put(idx, self.encoder({k: v[idx] for k, v in obs_first.items()}))
         return out
 
+    @torch.no_grad()
+    def predicted_rewards(self, batch: dict) -> torch.Tensor:
+        """The reward head along ``batch``'s sequences [B, T] (posterior states of the filter, as in
+        training): the prediction for each transition's reward."""
+        embed = self.encoder(batch["obs"])
+        embed_first = self._encode_first(batch["obs_first"], batch["is_first"], embed)
+        post = self.rssm.observe(embed, batch["action"], batch["is_first"], embed_first, None)
+        return self.reward(self.rssm.feat(post["stoch"], post["deter"]))
+
     def loss(self, batch: dict, start: tuple | None = None) -> tuple[torch.Tensor, dict, dict]:
         """``batch``: obs (dict [B,T,...] of next obs), obs_first (dict of root obs), action [B,T,A],
         reward [B,T] (smoothed), terminated [B,T] bool, is_first [B,T] bool. ``start``: the RSSM
@@ -69,8 +78,9 @@ class WorldModel(nn.Module):
         cont_target = 1.0 - batch["terminated"].float()
         cont_loss = F.binary_cross_entropy_with_logits(self.cont_head(feat).squeeze(-1), cont_target, reduction="none")
         losses = {"dyn": dyn, "rep": rep, "reward": reward_loss.mean(), "cont": cont_loss.mean()}
-        image_loss = sum((v.mean() for k, v in rec.items() if k in self.decoder.cnn_keys), torch.zeros(()))
-        vector_loss = sum((v.mean() for k, v in rec.items() if k in self.decoder.mlp_keys), torch.zeros(()))
+        zero = torch.zeros((), device=feat.device)
+        image_loss = sum((v.mean() for k, v in rec.items() if k in self.decoder.cnn_keys), zero)
+        vector_loss = sum((v.mean() for k, v in rec.items() if k in self.decoder.mlp_keys), zero)
         losses["image"], losses["vector"] = image_loss, vector_loss
         total = (
             cfg.dyn_scale * dyn

@@ -1,20 +1,19 @@
 """TD-MPC backend (``algo=tdmpc``): the TD-MPC2 algorithm on torchrl's TD-MPC2 pieces.
 
 ``train(cfg, run_dir)`` trains TD-MPC2 (Hansen, Su, Wang, ICLR 2024) with DreamSmooth's reward
-smoothing on the replay write path. Built from torchrl 0.15's ``TdMpc2QEnsemble``,
-``TdMpc2Loss``, ``TdMpc2Planner`` (subclassed to plan a batch of environments at once),
-``TdMpc2OptimizationStepper``, its TD-MPC2 network builders, ``ReplayBuffer``/``SliceSampler``
-and ``Collector``; each module's docstring lists what was checked against nicklashansen/tdmpc2
-and every deviation (all have tests in ``tests/test_tdmpc_*.py``).
+smoothing on the replay write path: the common training loop
+(:mod:`dreamsmooth.backends.common.loop`) with the :class:`~.agent.TdMpc2` agent. Built from
+torchrl 0.15's ``TdMpc2QEnsemble``, ``TdMpc2Loss``, ``TdMpc2Planner`` (subclassed to plan a batch of
+environments at once), ``TdMpc2OptimizationStepper`` and its TD-MPC2 network builders; each
+module's docstring lists what was checked against nicklashansen/tdmpc2 and every deviation (all
+have tests in ``tests/test_tdmpc_*.py``).
 
 Modules: :mod:`.presets` (``paper``/``tiny``), :mod:`.model` (networks, pixel encoder),
-:mod:`.planner` (batched MPPI), :mod:`.learner` (loss, optimizers, update),
-:mod:`.replay` (buffer, smoothing, sampling), :mod:`.environment` (env + planner transforms),
-:mod:`.evaluate` (eval episodes, reward diagnostics), :mod:`.train` (loop, checkpoints),
-:mod:`.toy_env` (a simulator-free point-reaching env for tests and benchmarks).
+:mod:`.planner` (batched MPPI), :mod:`.learner` (loss, optimizers, update), :mod:`.agent` (the
+loop's agent protocol: acting, updates, reward predictions, checkpoints), :mod:`.environment`
+(observation kinds, episode length).
 
 Measured speeds and the CPU learning check: ``benchmarks/tdmpc_results/README.md``.
-Runs on the CPU only (``cfg.device`` other than ``cpu``/``auto`` is ignored with a warning).
 
 TD-MPC (Hansen, Wang, Su, ICML 2022), which the DreamSmooth paper ran, differs from TD-MPC2
 in these respects; none is offered as an option here unless said so:
@@ -44,6 +43,20 @@ DreamSmooth's TD-MPC settings (Table 2: latent 128, 64 CNN channels, 6 planning 
 pixels / 12 with proprioception) are the ``paper`` preset here, applied to TD-MPC2.
 """
 
-from .train import train
+from dreamsmooth.backends.common.loop import train as _train
 
-__all__ = ["train"]
+from .agent import TdMpc2, build_agent
+
+
+#: action kinds the agent handles (the parametrised backend tests read these)
+ACTIONS = ("continuous",)
+#: observation keys it can use (pixels alone, uint8 [3, 64, 64])
+OBSERVATIONS = ("observation", "pixels")
+
+
+def train(cfg, run_dir) -> dict[str, float]:
+    """Train (or resume) TD-MPC2 on the harness config ``cfg`` in ``run_dir``; final metrics."""
+    return _train(cfg, run_dir, build_agent)
+
+
+__all__ = ["ACTIONS", "OBSERVATIONS", "TdMpc2", "build_agent", "train"]

@@ -61,7 +61,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
 }
 
-_NON_PARAMS = {"name", "entry", "preset", "observations"}
+from dreamsmooth.backends.registry import SHARED_ALGO_KEYS as _NON_PARAMS  # noqa: E402
 
 
 def resolve(algo_cfg: Any, pixels: bool, episode_length: int | None) -> dict[str, Any]:

@@ -9,10 +9,14 @@ defaults:
   - _self_
 
 seed: 0
-steps: 8000                  # budget in env steps (raising it on an existing run dir extends that run)
-eval_every: 2000             # env steps between evaluations
+steps: 8000                  # budget in agent steps (policy decisions of all envs together; raising it on an
+                             # existing run dir extends that run). Logs also give env_steps = environment
+                             # frames = agent steps x action repeat (2 for DMC), the paper's x-axis unit.
+eval_every: 2000             # agent steps between evaluations
 eval_episodes: 2             # episodes per evaluation
-checkpoint_every: 2000       # env steps between checkpoints
+checkpoint_every: 2000       # agent steps between checkpoints
+checkpoint_minutes: 5        # also checkpoint every few minutes of wall time (and on Ctrl-C / SIGTERM)
+log_every: 1000              # agent steps between rows of training metrics
 device: auto                 # auto (cuda if available), cpu, cuda, cuda:<index>
 logger: tensorboard          # metrics.csv always; plus tensorboard and/or wandb: logger=[tensorboard,wandb]
 threads: 1                   # torch CPU threads per run (0: torch's default, all cores); small models run best on 1
@@ -25,7 +29,7 @@ hydra:
     config:
       override_dirname:
         # keys that do not change what a run computes (and algo/env, already in the path)
-        exclude_keys: [algo, env, steps, device, logger, threads, progress, plot, eval_episodes, checkpoint_every]
+        exclude_keys: [algo, env, steps, device, logger, threads, progress, plot, eval_episodes, checkpoint_every, checkpoint_minutes, log_every]
   run:
     # deterministic, so that starting the same command again resumes the run
     dir: runs/${algo.name}/${env.name}/${ds_run_name:${hydra:job.override_dirname}}

@@ -41,5 +41,4 @@ collect_chunk: null     # policy steps of each env per replay write
 num_envs: null          # envs stepped in lockstep (1); steps and train_ratio count all envs' policy steps
 precision: null         # bfloat16 (paper: autocast, the reference's 16-bit compute) or float32 (tiny)
 compile: null           # torch.compile the RSSM observe step (slow to compile on CPU)
-log_every: null         # env steps between update-metric rows (default max(collect_chunk, 1000))
 sparse_threshold: null  # Fig. 6 rates for envs without reward-source labels: |raw| above = event

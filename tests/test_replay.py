@@ -1,5 +1,6 @@
-"""The DreamerV3 replay (torchrl ReplayBuffer + SliceSampler + RewardSmoothing): windows are runs of
-consecutive steps of one env, also after the circular buffer wraps, and rewards in storage are the
+"""The common replay (dreamsmooth.backends.common.replay: torchrl ReplayBuffer + SliceSampler +
+RewardSmoothing): windows are runs of consecutive steps of one env, also after the circular buffer
+wraps; within-episode windows (TD-MPC) stay inside one episode; rewards in storage are the
 smoothed ones (checked against scipy)."""
 
 from __future__ import annotations
@@ -11,7 +12,13 @@ from scipy.ndimage import gaussian_filter1d
 from tensordict import TensorDict
 
 from dreamsmooth import RewardSmoother
-from dreamsmooth.backends.dreamer.replay import make_replay
+from dreamsmooth.backends.common.agent import TrainSpec
+from dreamsmooth.backends.common.replay import TRAJ_KEY, make_replay
+
+
+def spec(batch_size: int, length: int, across_episodes: bool = True) -> TrainSpec:
+    return TrainSpec(capacity=10**6, batch_size=batch_size, length=length, across_episodes=across_episodes,
+                     obs_keys=("observation",), learning_starts=0, update_ratio=1.0)
 
 
 def _chunk(t0: int, n: int, done_at: set[int], rewards: np.ndarray) -> TensorDict:
@@ -24,6 +31,7 @@ def _chunk(t0: int, n: int, done_at: set[int], rewards: np.ndarray) -> TensorDic
             "action": torch.zeros(n, 1),
             "is_init": torch.zeros(n, 1, dtype=torch.bool),
             "stream_id": torch.zeros(n, dtype=torch.long),
+            "collector": {"traj_ids": torch.tensor([sum(1 for d in done_at if d < int(i)) for i in idx])},
             "next": {
                 "observation": (idx + 1).float().unsqueeze(-1),
                 "reward": torch.as_tensor(rewards[t0 : t0 + n], dtype=torch.float32).unsqueeze(-1),
@@ -40,7 +48,7 @@ def _chunk(t0: int, n: int, done_at: set[int], rewards: np.ndarray) -> TensorDic
 def test_windows_stay_consecutive_when_the_buffer_wraps(capacity):
     torch.manual_seed(0)
     B, L, chunk = 6, 8, 7
-    rb, _ = make_replay(capacity, RewardSmoother("gaussian", sigma=2.0), B, L)
+    rb, _ = make_replay(spec(B, L), capacity, RewardSmoother("gaussian", sigma=2.0))
     total = 40 * chunk
     done_at = set(range(24, total, 25))
     rewards = np.zeros(total)
@@ -59,7 +67,7 @@ def test_windows_stay_consecutive_when_the_buffer_wraps(capacity):
 
 def test_stored_rewards_are_smoothed_per_episode():
     B, L = 2, 8
-    rb, transform = make_replay(1000, RewardSmoother("gaussian", sigma=2.0, boundary="nearest"), B, L)
+    rb, transform = make_replay(spec(B, L), 1000, RewardSmoother("gaussian", sigma=2.0, boundary="nearest"))
     rng = np.random.default_rng(0)
     total = 90
     rewards = (rng.random(total) < 0.1) * 10.0
@@ -74,3 +82,26 @@ def test_stored_rewards_are_smoothed_per_episode():
     np.testing.assert_array_equal(raw, rewards)
     for a, b in ((0, 40), (40, 90)):  # two episodes, smoothed independently
         np.testing.assert_allclose(smoothed[a:b], gaussian_filter1d(rewards[a:b], 2.0, mode="nearest", truncate=4.0), atol=1e-5)
+
+
+def test_within_episode_windows_stay_in_one_episode_and_read_smoothed_rewards():
+    """across_episodes=False (TD-MPC): ``length`` transitions of one episode per window, H + 1
+    observations (root of each step plus the last step's next), the smoothed reward."""
+    torch.manual_seed(0)
+    B, L = 32, 3
+    rb, transform = make_replay(spec(B, L, across_episodes=False), 1000, RewardSmoother("gaussian", sigma=1.5))
+    rewards = np.random.default_rng(0).random(60)
+    done_at = {19, 31, 59}
+    for t0 in range(0, 60, 7):
+        rb.extend(_chunk(t0, min(7, 60 - t0), done_at, rewards))
+    transform.flush(rb)
+    data = rb[: len(rb)]
+    for a, b in ((0, 20), (20, 32), (32, 60)):
+        m = (data["observation"].squeeze(-1) >= a) & (data["observation"].squeeze(-1) < b)
+        np.testing.assert_allclose(data["next", "reward_raw"][m].squeeze(-1).numpy(), rewards[a:b], atol=1e-6)
+    for _ in range(20):
+        w = rb.sample()
+        assert w.shape == (B, L)
+        ids = w[TRAJ_KEY]
+        assert (ids == ids[:, :1]).all()
+        torch.testing.assert_close(w["observation"][:, 1:], w["next", "observation"][:, :-1])

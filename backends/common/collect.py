@@ -1,0 +1,107 @@
+"""Collection: ``len(envs)`` envs stepped in lockstep, one batched ``agent.act`` per step.
+
+A plain ``env.step`` loop rather than torchrl's ``Collector``: the agents are recurrent (DreamerV3's
+RSSM state, TD-MPC's warm-started MPPI mean) and their state lives here, per env, between chunks;
+and the loop's counters must be exact for resuming. Random actions (one
+draw per env and step, as torchrl's collector draws them: ``env.rand_action``) replace the policy before learning starts.
+
+Each env is one replay *stream* (``stream_id`` = its index); every step gets the stream's step
+counter and the episode's id, both continued across resumes (:meth:`EnvStepper.state_dict`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.envs.utils import step_mdp
+
+from dreamsmooth import RewardSmoother
+
+from .agent import IS_INIT
+from .replay import STEP_KEY, STREAM_KEY, TRAJ_KEY
+
+#: ``("next", k)`` entries stored for every step besides the observations.
+NEXT_KEYS = ("reward", "done", "terminated", "truncated", "reward_source")
+
+
+def observation_batch(tds: list[TensorDictBase], obs_keys, is_init: torch.Tensor, device) -> TensorDict:
+    """The ``[B]`` TensorDict ``act`` receives: the observation keys and ``is_init`` [B, 1]."""
+    data = {k: torch.stack([td.get(k) for td in tds]) for k in obs_keys}
+    data[IS_INIT] = is_init.reshape(-1, 1)
+    return TensorDict(data, batch_size=[len(tds)]).to(device, non_blocking=True)
+
+
+class EnvStepper:
+    """Steps ``envs`` in lockstep with ``agent``; keeps the agent's state and each env's episode.
+
+    ``collect(n)`` returns ``n`` steps of every env (a ``[n]`` TensorDict for one env,
+    ``[num_envs, n]`` for several) and the episodes that finished, each
+    ``{"return": raw return, "return_smoothed": smoother's return, "length": steps}``.
+    """
+
+    def __init__(self, envs, agent, obs_keys, smoother: RewardSmoother):
+        self.envs, self.agent, self.obs_keys, self.smoother = list(envs), agent, list(obs_keys), smoother
+        n = len(self.envs)
+        self.tds: list[TensorDictBase | None] = [None] * n
+        self.state = agent.initial_state(n)
+        self.is_init = torch.ones(n, dtype=torch.bool)
+        self.ep_rewards: list[list[float]] = [[] for _ in range(n)]
+        self.traj = [-1] * n
+        self.stream_steps = [0] * n
+        self.next_traj = 0
+        self.keep = [*self.obs_keys, "action", IS_INIT, STREAM_KEY, STEP_KEY, TRAJ_KEY,
+                     *[("next", k) for k in self.obs_keys], *[("next", k) for k in NEXT_KEYS]]
+
+    def state_dict(self) -> dict:
+        return {"stream_steps": list(self.stream_steps), "next_traj": self.next_traj}
+
+    def load_state_dict(self, state: dict) -> None:
+        if len(state["stream_steps"]) != len(self.envs):
+            raise ValueError(f"the checkpoint was written with num_envs={len(state['stream_steps'])}, "
+                             f"not {len(self.envs)}")
+        self.stream_steps = [int(x) for x in state["stream_steps"]]
+        self.next_traj = int(state["next_traj"])
+
+    def _reset(self, i: int) -> None:
+        self.tds[i] = self.envs[i].reset()
+        self.is_init[i] = True
+        self.ep_rewards[i] = []
+        self.traj[i] = self.next_traj
+        self.next_traj += 1
+
+    @torch.no_grad()
+    def collect(self, n: int, random_policy: bool) -> tuple[TensorDictBase, list[dict]]:
+        steps: list[list[TensorDictBase]] = [[] for _ in self.envs]
+        finished = []
+        for _ in range(n):
+            for i in range(len(self.envs)):
+                if self.tds[i] is None:
+                    self._reset(i)
+            if random_policy:
+                actions = [env.rand_action(td).get("action") for env, td in zip(self.envs, self.tds)]
+            else:
+                obs = observation_batch(self.tds, self.obs_keys, self.is_init, self.agent.device)
+                action, self.state = self.agent.act(obs, self.state, explore=True)
+                actions = list(action.to("cpu").unbind(0))
+            for i, env in enumerate(self.envs):
+                td = self.tds[i]
+                td.set("action", actions[i])
+                td.set(IS_INIT, self.is_init[i].reshape(1).clone())
+                td.set(STREAM_KEY, torch.tensor(i, dtype=torch.long))
+                td.set(STEP_KEY, torch.tensor(self.stream_steps[i], dtype=torch.long))
+                td.set(TRAJ_KEY, torch.tensor(self.traj[i], dtype=torch.long))
+                self.stream_steps[i] += 1
+                td = env.step(td)
+                steps[i].append(td.select(*self.keep, strict=False).clone())
+                self.ep_rewards[i].append(float(td.get(("next", "reward")).sum()))
+                self.is_init[i] = False
+                if bool(td.get(("next", "done")).any()):
+                    raw = np.asarray(self.ep_rewards[i], dtype=np.float64)
+                    finished.append({"return": float(raw.sum()), "length": len(raw),
+                                     "return_smoothed": float(np.sum(self.smoother(raw)))})
+                    self.tds[i] = None
+                else:
+                    self.tds[i] = step_mdp(td, exclude_action=True)
+        chunks = [torch.stack(s, 0) for s in steps]
+        return (chunks[0] if len(chunks) == 1 else torch.stack(chunks, 0)), finished

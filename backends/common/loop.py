@@ -1,0 +1,291 @@
+"""The one training loop of every backend: ``train(cfg, run_dir, build_agent)``.
+
+    seed -> envs (dreamsmooth.envs) -> agent = build_agent(cfg, env, device) -> replay with
+    RewardSmoothing on write -> [resume from run_dir/checkpoint] -> repeat:
+        collect chunk (random actions before ``learning_starts``) -> rb.extend (smoothed on write)
+        -> updates (Ratio schedule, or the pre-training burst) -> logs -> evaluation (Every)
+        -> checkpoint (Every, a wall-clock period, on SIGINT/SIGTERM and at the end)
+
+An algorithm is an agent behind the protocol of :mod:`.agent`; everything else is here.
+``cfg`` keys (the harness's, see benchmarks/conf/config.yaml): ``algo`` (the agent's), ``env.name``/``env.options``, ``smooth`` (RewardSmoother kwargs), ``seed``,
+``steps`` (budget in agent steps of all envs together; ``env_steps`` in the logs are frames, agent
+steps x action repeat), ``eval_every``/``checkpoint_every``/``log_every`` (agent steps; 0: only at
+the end), ``checkpoint_minutes`` (wall-clock checkpoint period), ``eval_episodes``, ``device``
+(``auto|cpu|cuda|cuda:N``), ``logger``, ``threads``.
+
+Checkpoints (:mod:`.checkpoint`, atomic) hold the agent's state, the smoothing transform's pending
+steps, the stepper's stream counters and episode ids, the schedules, counters, RNG states and the
+smoother's settings; the replay goes in incrementally (:class:`~.replay_log.ReplayLog`). A resumed
+run writes the pending steps of the episode the kill cut (as truncated: the envs cannot be restored,
+so new episodes start, from reseeded envs) and goes on from the checkpoint's step: steps collected
+after it were never stored and are collected again, none twice.
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+import random
+import signal
+import time
+import warnings
+from collections import defaultdict
+
+import numpy as np
+import torch
+
+from dreamsmooth import RewardSmoother
+
+from . import checkpoint, metrics, progress
+from .collect import EnvStepper
+from .config import cfg_get
+from .devices import resolve_device
+from .evaluate import evaluate
+from .replay import make_replay
+from .replay_log import load_run
+from .run_logger import RunLogger
+from .schedules import Every, Ratio
+
+
+def make_env(name: str, options=None, seed: int | None = None):
+    """:func:`dreamsmooth.envs.make` ``(name, **options)``, then ``env.set_seed(seed)`` (torchrl's
+    seeding, which also resets the env once). Two escapes for custom envs:
+    ``py:<module>:<factory>`` (``factory(seed=seed, **options)``) and ``gym:<id>`` (a gymnasium id
+    through torchrl's ``GymEnv``)."""
+    options = dict(options or {})
+    name = str(name)
+    if name.startswith("py:"):
+        import importlib
+
+        _, module, attr = name.split(":", 2)
+        return getattr(importlib.import_module(module), attr)(seed=seed, **options)
+    if name.startswith("gym:"):
+        from torchrl.envs import GymEnv
+
+        env = GymEnv(name[4:], **options)
+        if seed is not None:
+            env.set_seed(seed)
+        return env
+    from dreamsmooth.envs import make
+
+    env = make(name, **options)
+    if seed is not None:
+        env.set_seed(seed)
+    return env
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def smoother_settings(smoother: RewardSmoother) -> dict:
+    """What identifies a smoothing (kernel, its taps or EMA alpha, gamma, boundary), for the check
+    that a resumed run smooths as its stored steps were smoothed."""
+    taps = smoother.kernel
+    out = {"name": smoother.name, "gamma": float(smoother.gamma), "boundary": str(smoother.boundary)}
+    if taps.is_recursive:
+        out["alpha"] = float(taps.alpha)
+    else:
+        out["offsets"] = [int(x) for x in taps.offsets]
+        out["weights"] = [round(float(x), 12) for x in taps.weights]
+    return out
+
+
+class _StopRequest:
+    """SIGINT/SIGTERM set a flag; the loop checkpoints at the next step boundary and stops."""
+
+    def __init__(self):
+        self.signal: int | None = None
+        self._previous = {}
+
+    def __enter__(self):
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._previous[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not the main thread (a launcher's worker): no handler
+                pass
+        return self
+
+    def _handle(self, signum, frame):
+        if self.signal is not None:  # a second Ctrl-C: stop now
+            raise KeyboardInterrupt
+        self.signal = signum
+
+    def __exit__(self, *exc):
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+class Interrupted(KeyboardInterrupt):
+    """Raised by :func:`train` after a SIGINT/SIGTERM, once the checkpoint is written."""
+
+
+def _mean(rows: list[dict]) -> dict[str, float]:
+    acc = defaultdict(list)
+    for r in rows:
+        for k, v in r.items():
+            if v is not None and math.isfinite(float(v)):
+                acc[k].append(float(v))
+    return {k: float(np.mean(v)) for k, v in acc.items()}
+
+
+def train(cfg, run_dir, build_agent) -> dict[str, float]:
+    """Train (or resume, if ``run_dir`` holds a checkpoint) the agent ``build_agent(cfg, env,
+    device)`` makes; returns the final metrics (the last evaluation's and the counters)."""
+    run_dir = pathlib.Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    device = resolve_device(cfg_get(cfg, "device", "auto"))
+    threads = int(cfg_get(cfg, "threads", 0) or 0)
+    if threads:
+        torch.set_num_threads(threads)
+    seed = int(cfg_get(cfg, "seed", 0))
+    seed_everything(seed)
+    total = int(cfg_get(cfg, "steps", 10_000))
+    eval_every = int(cfg_get(cfg, "eval_every", 0) or 0)
+    eval_episodes = int(cfg_get(cfg, "eval_episodes", 1))
+    ckpt_every = int(cfg_get(cfg, "checkpoint_every", 0) or 0)
+    ckpt_seconds = 60.0 * float(cfg_get(cfg, "checkpoint_minutes", 5.0))
+    log_every = int(cfg_get(cfg, "log_every", 1000) or 1000)
+    env_name, env_options = str(cfg.env.name), dict(cfg_get(cfg.env, "options", {}) or {})
+    first_env = make_env(env_name, env_options, seed)
+    agent = build_agent(cfg, first_env, device)
+    spec = agent.spec
+    num_envs = int(spec.num_envs)
+    if num_envs < 1:
+        raise ValueError(f"algo.num_envs must be >= 1, got {num_envs}")
+    raw_envs = [first_env] + [make_env(env_name, env_options, seed + i) for i in range(1, num_envs)]
+    wrap = getattr(agent, "wrap_env", lambda e: e)
+    envs = [wrap(e) for e in raw_envs]
+    repeat = int(getattr(raw_envs[0], "action_repeat", 1) or 1)
+    smoother = RewardSmoother(**(dict(cfg_get(cfg, "smooth", {}) or {}) or {"kernel": "none"}))
+    capacity = max(min(int(spec.capacity), total + num_envs - 1), spec.length + 1)
+    rb, transform = make_replay(spec, capacity, smoother, num_envs, run_dir / "replay_memmap")
+    stepper = EnvStepper(envs, agent, spec.obs_keys, smoother)
+    evals, ckpts, logs = Every(eval_every), Every(ckpt_every), Every(log_every)
+    ratio = Ratio(spec.update_ratio, burst=spec.pretrain_updates)
+    counters = {"agent_steps": 0, "updates": 0, "episodes": 0, "wall_time": 0.0}
+
+    state, replay_log = load_run(run_dir, rb)
+    resumed = state is not None
+    if resumed:
+        saved = state.get("smoother")
+        if saved is not None and saved != smoother_settings(smoother):
+            raise ValueError(f"{run_dir} was trained with smoothing {saved}, not {smoother_settings(smoother)}; "
+                             "resuming would mix two smoothings in one replay buffer: use another run dir")
+        agent.load_state_dict(state["agent"])
+        transform.load_state_dict(state["transform"])
+        stepper.load_state_dict(state["stepper"])
+        for obj, key in ((evals, "eval"), (ckpts, "checkpoint"), (logs, "log"), (ratio, "ratio")):
+            obj.load_state_dict(state["schedules"][key])
+        counters = dict(state["counters"])
+        checkpoint.restore_rng(state["rng"])
+        transform.flush(rb)  # the cut episode: its pending steps are written (as truncated)
+        for i, env in enumerate(envs):  # new episodes, not the first ones again
+            env.set_seed(seed + i + 1 + counters["agent_steps"])
+        print(f"resuming {run_dir} from agent step {counters['agent_steps']} of {total}", flush=True)
+    logger = RunLogger(run_dir, cfg_get(cfg, "logger", "csv"), resume=resumed,
+                       resume_step=counters["agent_steps"] if resumed else None)
+    # enough stored steps for one window in some stream (streams advance in lockstep; each holds
+    # back at most future_radius steps)
+    min_stored = spec.length + 1 if num_envs == 1 else num_envs * (spec.length + 1 + smoother.future_radius)
+    t_run, wall0 = time.perf_counter(), float(counters["wall_time"])
+    eval_env, final, upd_rows = None, {}, []
+    last_save = time.perf_counter()
+    t_log, steps_log = time.perf_counter(), counters["agent_steps"]
+
+    def wall() -> float:
+        return wall0 + time.perf_counter() - t_run
+
+    def step_metrics() -> dict[str, float]:
+        return {metrics.AGENT_STEPS: float(counters["agent_steps"]),
+                metrics.ENV_STEPS: float(counters["agent_steps"] * repeat),
+                metrics.UPDATES: float(counters["updates"]), metrics.EPISODES: float(counters["episodes"])}
+
+    def save() -> None:
+        nonlocal last_save
+        counters["wall_time"] = wall()
+        checkpoint.save(run_dir, {
+            "step": counters["agent_steps"], "capacity": capacity, "agent": agent.state_dict(),
+            "transform": transform.state_dict(), "stepper": stepper.state_dict(),
+            "schedules": {"eval": evals.state_dict(), "checkpoint": ckpts.state_dict(),
+                          "log": logs.state_dict(), "ratio": ratio.state_dict()},
+            "counters": dict(counters), "rng": checkpoint.rng_state(),
+            "smoother": smoother_settings(smoother)}, buffers={"replay": replay_log})
+        replay_log.prune()
+        last_save = time.perf_counter()
+
+    def run_eval() -> None:
+        nonlocal eval_env, t_log
+        if eval_env is None:
+            eval_env = wrap(make_env(env_name, env_options, seed + 10_000))
+        step = counters["agent_steps"]
+        out = evaluate(eval_env, agent, smoother, episodes=eval_episodes, obs_keys=spec.obs_keys,
+                       run_dir=run_dir, step=step, score_fn=getattr(raw_envs[0], "task_score", None),
+                       sparse_threshold=cfg_get(cfg.algo, "sparse_threshold"))
+        out.update(step_metrics())
+        logger.log(step, out)
+        final.update(out)
+        t_log = time.perf_counter()  # evaluation time is not training fps
+
+    try:
+        with _StopRequest() as stop:
+            while counters["agent_steps"] < total and stop.signal is None:
+                n = min(int(spec.collect_steps), -(-(total - counters["agent_steps"]) // num_envs))
+                random_policy = counters["agent_steps"] < spec.learning_starts
+                chunk, finished = stepper.collect(n, random_policy=random_policy)
+                rb.extend(chunk)
+                counters["agent_steps"] += n * num_envs
+                step = counters["agent_steps"]
+                if step >= spec.learning_starts and len(rb) >= min_stored:
+                    for _ in range(ratio(n * num_envs)):
+                        batch = rb.sample()
+                        if device.type == "cuda":
+                            batch = batch.pin_memory()
+                        upd_rows.append(agent.update(batch.to(device, non_blocking=True)))
+                        counters["updates"] += 1
+                for ep in finished:
+                    counters["episodes"] += 1
+                    row = {metrics.TRAIN_RETURN: ep["return"], metrics.TRAIN_LENGTH: float(ep["length"])}
+                    if smoother.name != "none":
+                        row[metrics.TRAIN_RETURN_SMOOTHED] = ep["return_smoothed"]
+                    logger.log(step, row)
+                    final.update(row)
+                if logs(step) or step >= total:
+                    now = time.perf_counter()
+                    row = {metrics.TRAIN_PREFIX + k: v for k, v in _mean(upd_rows).items()}
+                    row.update({metrics.TRAIN_PREFIX + k: v for k, v in getattr(agent, "stats", dict)().items()})
+                    upd_rows = []
+                    row.update(step_metrics())
+                    row.update({metrics.FPS: (step - steps_log) / max(now - t_log, 1e-9),
+                                metrics.WALL_TIME: wall(), metrics.REPLAY_SIZE: float(len(rb))})
+                    logger.log(step, row)
+                    t_log, steps_log = now, step
+                else:
+                    progress.report(step, {})
+                if evals(step) or (step >= total and final.get(metrics.AGENT_STEPS) != float(step)):
+                    run_eval()
+                if ckpts(step) or step >= total or time.perf_counter() - last_save > ckpt_seconds:
+                    save()
+            if stop.signal is not None:
+                save()
+                name = signal.Signals(stop.signal).name
+                raise Interrupted(f"{name}: stopped at agent step {counters['agent_steps']}, checkpoint saved in "
+                                  f"{run_dir}; run the same command again to resume")
+        if counters["agent_steps"] >= total and metrics.EVAL_RETURN not in final:
+            run_eval()  # a resumed run that had already finished
+        if counters["updates"] == 0:
+            warnings.warn(f"the run ended after {counters['agent_steps']} agent steps without a single update "
+                          f"(learning starts at {spec.learning_starts} agent steps and needs {min_stored} stored "
+                          "steps): it trained nothing; raise steps=", stacklevel=2)
+    finally:
+        logger.close()
+        for env in [*envs, *([eval_env] if eval_env is not None else [])]:
+            try:
+                env.close()
+            except Exception:  # noqa: BLE001 - closing must not hide the run's own error
+                pass
+    final.update(step_metrics())
+    final[metrics.WALL_TIME] = wall()
+    return final

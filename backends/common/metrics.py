@@ -1,0 +1,63 @@
+"""The names of every metric a run logs: the one list the loop, the harness, plot.py and the tests use.
+
+Units. ``steps=`` and the ``step`` column of ``metrics.csv`` count *agent steps* (policy decisions of
+all envs together). ``env_steps`` counts *environment frames*: agent steps x the env's action repeat
+(``env.action_repeat``, e.g. 2 for DMC, 8 for RoboDesk), the unit of the paper's x-axes and budgets
+(RoboDesk's 24M frames are 3M agent steps).
+
+Evaluation (every ``eval_every`` agent steps, greedy policy, ``eval_episodes`` episodes, means):
+
+- :data:`EVAL_RETURN` the raw return; :data:`EVAL_RETURN_SMOOTHED` the return of the smoothed reward
+  (what the agent was trained on); :data:`EVAL_RETURN_PREDICTED` the sum of the reward model's
+  predictions along the episode; :data:`EVAL_SCORE` the env's task metric (the return where the env
+  has none); :data:`EVAL_LENGTH`; :data:`EVAL_REWARD_MAE` mean |predicted - trained-on reward|.
+- reward-prediction rates (the paper's Fig. 6, :func:`~.diagnostics.reward_prediction_rates`):
+  ``eval/rate/<source id>``, ``eval/rate/all``, ``eval/events/<id>``, ``eval/events/all``,
+  :data:`EVAL_FALSE_POSITIVE_RATE`.
+
+Training: :data:`TRAIN_RETURN`, :data:`TRAIN_RETURN_SMOOTHED`, :data:`TRAIN_LENGTH` per finished
+episode; the counters :data:`AGENT_STEPS`, :data:`ENV_STEPS`, :data:`UPDATES`, :data:`EPISODES`,
+:data:`FPS` (agent steps per second), :data:`WALL_TIME` (seconds, summed over resumes); each agent's
+own update metrics under ``train/<name>`` (its ``update`` returns ``{name: value}``).
+"""
+
+from __future__ import annotations
+
+EVAL_RETURN = "eval/return"
+EVAL_RETURN_SMOOTHED = "eval/return_smoothed"
+EVAL_RETURN_PREDICTED = "eval/return_predicted"
+EVAL_SCORE = "eval/score"
+EVAL_LENGTH = "eval/length"
+EVAL_REWARD_MAE = "eval/reward_pred_mae"
+EVAL_RATE_PREFIX = "eval/rate/"
+EVAL_EVENTS_PREFIX = "eval/events/"
+EVAL_RATE_ALL = EVAL_RATE_PREFIX + "all"
+EVAL_FALSE_POSITIVE_RATE = "eval/false_positive_rate"
+
+TRAIN_PREFIX = "train/"
+TRAIN_RETURN = "train/return"
+TRAIN_RETURN_SMOOTHED = "train/return_smoothed"
+TRAIN_LENGTH = "train/length"
+
+AGENT_STEPS = "agent_steps"
+ENV_STEPS = "env_steps"
+UPDATES = "updates"
+EPISODES = "episodes"
+FPS = "fps"
+WALL_TIME = "wall_time_s"
+REPLAY_SIZE = "replay_size"
+
+#: Keys every run's metrics.csv has (besides ``step``) once it has evaluated and logged.
+REQUIRED = (EVAL_RETURN, EVAL_RETURN_SMOOTHED, EVAL_SCORE, EVAL_LENGTH, AGENT_STEPS, ENV_STEPS,
+            UPDATES, FPS, WALL_TIME)
+
+
+def rate_key(source: int | str) -> str:
+    """``eval/rate/<source>`` for a reward-source id (or ``"all"``)."""
+    return f"{EVAL_RATE_PREFIX}{source}"
+
+
+def eval_metrics_from_rates(rates: dict[str, float]) -> dict[str, float]:
+    """:func:`~.diagnostics.reward_prediction_rates` output -> logged names (``rate/1`` ->
+    ``eval/rate/1``, ``false_positive_rate`` -> ``eval/false_positive_rate``, ...)."""
+    return {f"eval/{k}": float(v) for k, v in rates.items()}
