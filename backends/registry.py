@@ -18,6 +18,7 @@ import importlib
 BACKENDS: dict[str, str] = {
     "dreamer": "dreamsmooth.backends.dreamer",
     "tdmpc": "dreamsmooth.backends.tdmpc",
+    "mbpo": "dreamsmooth.backends.mbpo",
 }
 
 #: ``algo`` keys every backend accepts and ignores: the harness's and the loop's, not settings

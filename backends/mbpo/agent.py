@@ -1,0 +1,318 @@
+"""MBPO (Janner et al. 2019) behind the loop's agent protocol (:mod:`dreamsmooth.backends.common.agent`).
+
+Data flow inside :meth:`Mbpo.update` (the loop calls it ``update_ratio`` times per agent step with
+``[batch_size, 1]`` real transitions whose ``("next", "reward")`` the loop's replay has smoothed):
+
+1. The batch's transitions are copied into the agent's *real* buffer (:mod:`.buffers`), each
+   replay step once (deduplicated by ``stream_id``/``stream_step``). The protocol gives the agent
+   no handle on the loop's replay, so this copy of what the loop samples is the model's training
+   set; at the paper's 20 updates x 256 per step nearly every stored step is copied within a few
+   steps of being written. It holds the smoothed reward, never ``reward_raw``.
+2. The agent's clock ``learning_starts + updates / update_ratio`` (agent steps) decides when the
+   model is retrained: at the first update and every ``model_train_every`` steps after. Then
+   ``rollout_batch_size`` start states from the real buffer are rolled out ``k`` steps
+   (:func:`.buffers.rollout_length` of the epoch ``(clock - learning_starts) // epoch_length``)
+   with the current SAC policy through a randomly chosen elite per sample, sampling the member's
+   Gaussian (its mean with ``deterministic_rollouts``); the predicted rewards and next states go
+   into the *model* buffer (never smoothed), sized to hold ``model_retain_epochs`` epochs.
+   Model rollouts never terminate (MBPO uses hand-written per-env termination functions; the
+   project's envs have none that the agent could know, and Hand/DMC/RoboDesk do not terminate).
+3. One SAC step (torchrl ``SACLoss``: 2 Qs with target networks updated by ``SoftUpdate``,
+   automatic entropy with target -dim(A)) on ``real_ratio * batch_size`` of the real batch and
+   the rest sampled from the model buffer.
+
+Acting: the SAC actor (tanh Gaussian in [-1, 1], the env's actions scaled by ``ActionScaling``
+where its bounds differ), its mode in evaluations. Reward diagnostics: the elites' mean reward
+prediction for each ``(obs_t, a_t)`` of the episode.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import NormalParamExtractor, TensorDictModule
+from torch import nn
+from torchrl.envs import TransformedEnv
+from torchrl.envs.transforms import ActionScaling, DoubleToFloat
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.objectives import SACLoss, SoftUpdate
+
+from dreamsmooth.backends.common.agent import TrainSpec
+from dreamsmooth.backends.common.config import cfg_get
+from dreamsmooth.backends.common.replay import STEP_KEY, STREAM_KEY
+
+from . import presets
+from .buffers import SeenSteps, TransitionBuffer, model_buffer_capacity, rollout_length
+from .ensemble import GaussianEnsemble
+
+OBS_KEY = "observation"
+
+
+def check_env(env) -> tuple[int, int, bool]:
+    """``(obs_dim, action_dim, scale_actions)`` of a state env with bounded continuous actions;
+    a clear error for anything else (pixel-only envs, discrete actions)."""
+    keys = [k if isinstance(k, str) else "/".join(k) for k in env.observation_spec.keys(True, True)]
+    if OBS_KEY not in env.observation_spec.keys():
+        raise ValueError(
+            f"MBPO needs state observations: a flat float vector under the observation key {OBS_KEY!r}; "
+            f"this env provides {sorted(keys)} (pixel observations are not supported: use the env's state "
+            "variant, e.g. 'spike' not 'spike-pixel', 'hand' not 'hand-pixel')")
+    shape = tuple(env.observation_spec[OBS_KEY].shape)
+    if len(shape) != 1:
+        raise ValueError(f"MBPO needs a flat {OBS_KEY!r} vector, got shape {shape}")
+    spec = env.full_action_spec[env.action_key]
+    low, high = getattr(spec, "low", None), getattr(spec, "high", None)
+    if low is None or spec.dtype == torch.bool or not spec.dtype.is_floating_point:
+        raise ValueError(f"MBPO needs bounded continuous actions, got {type(spec).__name__} ({spec.dtype})")
+    if not torch.isfinite(low).all() or not torch.isfinite(high).all():
+        raise ValueError("MBPO needs bounded continuous actions (finite low/high)")
+    scale = not (torch.allclose(low, -torch.ones_like(low)) and torch.allclose(high, torch.ones_like(high)))
+    return int(shape[0]), int(spec.shape[-1]), scale
+
+
+class Mbpo:
+    """MBPO with the settings ``p`` of :func:`.presets.resolve` (see the module docstring)."""
+
+    def __init__(self, p: dict, *, obs_dim: int, action_dim: int, scale_actions: bool, device):
+        self.p, self.device = dict(p), torch.device(device)
+        self.obs_dim, self.action_dim, self.scale_actions = obs_dim, action_dim, scale_actions
+        self.model = GaussianEnsemble(
+            obs_dim + action_dim, 1 + obs_dim, ensemble_size=int(p["ensemble_size"]),
+            num_elites=int(p["num_elites"]), hidden=int(p["model_hidden"]), layers=int(p["model_layers"]),
+            weight_decay=p["model_weight_decay"], lr=float(p["model_lr"])).to(self.device)
+        width, depth = int(p["sac_hidden"]), int(p["sac_layers"])
+        actor_net = nn.Sequential(MLP(in_features=obs_dim, out_features=2 * action_dim, num_cells=[width] * depth,
+                                      activation_class=nn.ReLU), NormalParamExtractor())
+        self.actor = ProbabilisticActor(
+            TensorDictModule(actor_net, in_keys=[OBS_KEY], out_keys=["loc", "scale"]),
+            in_keys=["loc", "scale"], distribution_class=TanhNormal,
+            distribution_kwargs={"low": -torch.ones(action_dim, device=self.device),
+                                 "high": torch.ones(action_dim, device=self.device)},
+            return_log_prob=False).to(self.device)
+        self.qnet = ValueOperator(MLP(in_features=obs_dim + action_dim, out_features=1, num_cells=[width] * depth,
+                                      activation_class=nn.ReLU), in_keys=[OBS_KEY, "action"]).to(self.device)
+        target_entropy = p["target_entropy"]
+        self.loss = SACLoss(self.actor, self.qnet, num_qvalue_nets=2, loss_function="l2",
+                            alpha_init=float(p["alpha_init"]),
+                            target_entropy=target_entropy if target_entropy == "auto" else float(target_entropy),
+                            action_spec=None if target_entropy != "auto" else _unit_box(action_dim, self.device),
+                            delay_qvalue=True).to(self.device)
+        self.loss.make_value_estimator(gamma=float(p["gamma"]))
+        self.target_updater = SoftUpdate(self.loss, tau=float(p["tau"]))
+        lr = float(p["lr"])
+        self.optimizers = {
+            "actor": torch.optim.Adam(self.loss.actor_network_params.flatten_keys().values(), lr=lr),
+            "qvalue": torch.optim.Adam(self.loss.qvalue_network_params.flatten_keys().values(), lr=lr),
+            "alpha": torch.optim.Adam([self.loss.log_alpha], lr=lr)}
+        self.real = TransitionBuffer(int(p["buffer_size"]), obs_dim, action_dim, self.device)
+        self.seen = SeenSteps(self.device)
+        self.rollout_len = rollout_length(p["rollout_schedule"], 0)
+        self.model_data = TransitionBuffer(self._model_capacity(self.rollout_len), obs_dim, action_dim, self.device)
+        self.counters = {"updates": 0, "model_trainings": 0, "next_model_train": float(p["learning_starts"])}
+        self.spec = TrainSpec(
+            capacity=int(p["buffer_size"]), batch_size=int(p["batch_size"]), length=1, across_episodes=False,
+            obs_keys=(OBS_KEY,), learning_starts=int(p["learning_starts"]),
+            update_ratio=float(p["update_ratio"]), collect_steps=int(p["collect_steps"]),
+            num_envs=int(p["num_envs"]))
+
+    def _model_capacity(self, length: int) -> int:
+        p = self.p
+        return model_buffer_capacity(int(p["rollout_batch_size"]), length, int(p["epoch_length"]),
+                                     int(p["model_train_every"]), int(p["model_retain_epochs"]))
+
+    # ------------------------------------------------------------------ acting
+    def wrap_env(self, env):
+        """Actions scaled to the actor's [-1, 1] where the env's bounds differ; float32 observations."""
+        env = TransformedEnv(env) if not isinstance(env, TransformedEnv) else env
+        if self.scale_actions:
+            env.append_transform(ActionScaling())
+        env.append_transform(DoubleToFloat())
+        return env
+
+    def initial_state(self, batch: int):
+        return None  # SAC is not recurrent
+
+    @torch.no_grad()
+    def act(self, obs: TensorDictBase, state, explore: bool):
+        td = TensorDict({OBS_KEY: obs.get(OBS_KEY).float()}, batch_size=obs.batch_size, device=self.device)
+        with set_exploration_type(ExplorationType.RANDOM if explore else ExplorationType.DETERMINISTIC):
+            self.actor(td)
+        return td.get("action"), None
+
+    def _policy(self, obs: torch.Tensor) -> torch.Tensor:
+        td = TensorDict({OBS_KEY: obs}, batch_size=[obs.shape[0]], device=self.device)
+        with set_exploration_type(ExplorationType.RANDOM):
+            self.actor(td)
+        return td.get("action")
+
+    # ------------------------------------------------------------------ learning
+    @property
+    def clock(self) -> float:
+        """Agent steps this update belongs to (the loop gives ``update_ratio`` updates per step)."""
+        return float(self.p["learning_starts"]) + self.counters["updates"] / max(float(self.p["update_ratio"]), 1e-12)
+
+    @property
+    def epoch(self) -> int:
+        return int(max(self.clock - float(self.p["learning_starts"]), 0.0) // int(self.p["epoch_length"]))
+
+    def store_real(self, batch: TensorDictBase) -> int:
+        """Copy the new transitions of a loop batch into the real buffer; how many were new."""
+        flat = batch.reshape(-1)
+        mask = self.seen.new(flat.get(STREAM_KEY), flat.get(STEP_KEY))
+        if not bool(mask.any()):
+            return 0
+        new = flat[mask]
+        self.real.add(**_fields(new))
+        return int(mask.sum())
+
+    def model_dataset(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The model's training inputs ``[s, a]`` and targets ``[r, s' - s]`` from the real buffer."""
+        d = self.real.all()
+        x = torch.cat([d["observation"], d["action"]], -1)
+        y = torch.cat([d["reward"], d["next_observation"] - d["observation"]], -1)
+        return x, y
+
+    def train_model(self) -> dict[str, float]:
+        x, y = self.model_dataset()
+        p = self.p
+        self.model.train()
+        out = self.model.fit(x, y, batch_size=int(p["model_batch_size"]), holdout_ratio=float(p["holdout_ratio"]),
+                             max_holdout=int(p["max_holdout"]), patience=int(p["model_patience"]),
+                             max_epochs=None if p["max_model_epochs"] is None else int(p["max_model_epochs"]))
+        self.counters["model_trainings"] += 1
+        return out
+
+    @torch.no_grad()
+    def model_step(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """One model step for each row: a random elite's Gaussian (its mean if deterministic);
+        returns the reward ``[N, 1]`` and next observation ``[N, obs_dim]``."""
+        mean, var = self.model.predict(torch.cat([obs, action], -1))
+        n = obs.shape[0]
+        member = self.model.elites[torch.randint(self.model.num_elites, (n,), device=self.device)]
+        rows = torch.arange(n, device=self.device)
+        mu, v = mean[member, rows], var[member, rows]
+        out = mu if self.p["deterministic_rollouts"] else mu + v.sqrt() * torch.randn_like(mu)
+        return out[:, :1], obs + out[:, 1:]
+
+    @torch.no_grad()
+    def rollout(self) -> int:
+        """Roll the model out from real start states into the model buffer; transitions added."""
+        length = rollout_length(self.p["rollout_schedule"], self.epoch)
+        if length != self.rollout_len:
+            self.rollout_len = length
+            self.model_data.resize(self._model_capacity(length))
+        obs = self.real.sample(int(self.p["rollout_batch_size"]))["observation"]
+        added = 0
+        for _ in range(length):
+            action = self._policy(obs)
+            reward, nxt = self.model_step(obs, action)
+            self.model_data.add(observation=obs, action=action, reward=reward, next_observation=nxt,
+                                terminated=torch.zeros_like(reward, dtype=torch.bool))
+            added += obs.shape[0]
+            obs = nxt
+        return added
+
+    def update(self, batch: TensorDictBase) -> dict[str, float]:
+        out: dict[str, float] = {}
+        self.store_real(batch)
+        self.counters["updates"] += 1
+        if self.clock >= self.counters["next_model_train"] and len(self.real) >= 2:
+            out.update(self.train_model())
+            self.rollout()
+            every = float(self.p["model_train_every"])
+            while self.counters["next_model_train"] <= self.clock:
+                self.counters["next_model_train"] += every
+        out["rollout_length"] = float(self.rollout_len)
+        out["model_buffer_size"] = float(len(self.model_data))
+        out["real_buffer_size"] = float(len(self.real))
+        if len(self.model_data) == 0:
+            return out
+        out.update(self.sac_step(batch))
+        return out
+
+    def sac_batch(self, batch: TensorDictBase) -> TensorDict:
+        """``real_ratio * batch_size`` real transitions of the loop's batch and the rest from the model buffer."""
+        b = int(self.p["batch_size"])
+        flat = batch.reshape(-1)
+        n_real = min(int(round(float(self.p["real_ratio"]) * b)), flat.shape[0])
+        if len(self.model_data) == 0:
+            n_real = flat.shape[0]
+        real = _fields(flat[:n_real])
+        model = self.model_data.sample(b - n_real) if b > n_real else None
+        data = {k: torch.cat([real[k], model[k]]) if model is not None else real[k] for k in real}
+        n = data["observation"].shape[0]
+        term = data["terminated"].bool()
+        return TensorDict({OBS_KEY: data["observation"], "action": data["action"],
+                           "next": TensorDict({OBS_KEY: data["next_observation"], "reward": data["reward"],
+                                               "done": term, "terminated": term}, [n])}, [n], device=self.device)
+
+    def sac_step(self, batch: TensorDictBase) -> dict[str, float]:
+        td = self.sac_batch(batch)
+        losses = self.loss(td)
+        total = losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_alpha"]
+        for opt in self.optimizers.values():
+            opt.zero_grad(set_to_none=True)
+        total.backward()
+        for opt in self.optimizers.values():
+            opt.step()
+        self.target_updater.step()
+        return {f"sac/{k}": float(losses[k].detach())
+                for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")}
+
+    @torch.no_grad()
+    def predict_rewards(self, episode: TensorDictBase) -> torch.Tensor:
+        x = torch.cat([episode.get(OBS_KEY).float(), episode.get("action").float()], -1)
+        mean, _ = self.model.predict(x.reshape(-1, x.shape[-1]))
+        return mean[self.model.elites, :, 0].mean(0).reshape(episode.shape)
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict:
+        return {"model": self.model.full_state_dict(), "loss": self.loss.state_dict(),
+                "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
+                "real": self.real.state_dict(), "seen": self.seen.state_dict(),
+                "model_data": self.model_data.state_dict(), "rollout_len": self.rollout_len,
+                "counters": dict(self.counters), "params": _plain(self.p)}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.model.load_full_state_dict(state["model"])
+        self.loss.load_state_dict(state["loss"])
+        for k, o in self.optimizers.items():
+            o.load_state_dict(state["optimizers"][k])
+        self.real.load_state_dict(state["real"])
+        self.seen.load_state_dict(state["seen"])
+        self.model_data.load_state_dict(state["model_data"])
+        self.rollout_len = int(state["rollout_len"])
+        self.counters = dict(state["counters"])
+
+
+def _unit_box(action_dim: int, device):
+    from torchrl.data import Bounded
+    return Bounded(-1.0, 1.0, shape=(action_dim,), device=device)
+
+
+def _fields(td: TensorDictBase) -> dict[str, torch.Tensor]:
+    """The buffer fields of flat loop transitions (the smoothed ``("next", "reward")``)."""
+    r = td.get(("next", "reward"))
+    term = td.get(("next", "terminated"), None)
+    if term is None:
+        term = torch.zeros(r.shape, dtype=torch.bool, device=r.device)
+    return {"observation": td.get(OBS_KEY).float(), "action": td.get("action").float(),
+            "reward": r.float().reshape(-1, 1), "next_observation": td.get(("next", OBS_KEY)).float(),
+            "terminated": term.reshape(-1, 1)}
+
+
+def _plain(p: dict) -> dict:
+    return {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in p.items()}
+
+
+def build_agent(cfg, env, device) -> Mbpo:
+    """The MBPO agent for the harness config ``cfg`` and an env like ``env`` (state observations only)."""
+    obs_dim, action_dim, scale = check_env(env)
+    env_name = str(cfg_get(cfg_get(cfg, "env", {}), "name", ""))
+    p = presets.resolve(cfg_get(cfg, "algo"), env_name)
+    if not math.isfinite(float(p["update_ratio"])) or float(p["update_ratio"]) <= 0:
+        raise ValueError(f"mbpo update_ratio must be > 0, got {p['update_ratio']}")
+    return Mbpo(p, obs_dim=obs_dim, action_dim=action_dim, scale_actions=scale, device=device)

@@ -1,0 +1,189 @@
+"""MBPO's dynamics model: a probabilistic ensemble of MLPs, each a Gaussian over ``[reward, Δs]``.
+
+Written from the descriptions in Janner et al. 2019 (MBPO) and Chua et al. 2018 (PETS) and the
+behaviour of jannerm/mbpo (``mbpo/models/bnn.py``, ``constructor.py``) and facebookresearch/mbrl-lib
+(``GaussianMLP``, ``ModelTrainer``); no code copied. What it does:
+
+* ``ensemble_size`` members trained in one batched forward (weights ``[E, in, out]``), each
+  ``layers`` hidden layers of ``hidden`` units with swish (SiLU) and an output of ``2 * out_dim``:
+  mean and raw log-variance.
+* Learned log-variance bounds (shared by the members, as in the references): ``max_logvar``
+  (init 0.5) and ``min_logvar`` (init -10); ``logvar = max - softplus(max - raw)`` then
+  ``logvar = min + softplus(logvar - min)``; the loss adds ``0.01 * (sum max - sum min)``.
+* Loss: Gaussian NLL ``mean((mu - y)^2 exp(-logvar) + logvar)`` summed over members, plus L2 weight
+  decay per layer (``weight_decay``: one value or one per layer, jannerm's 2.5e-5 ... 1e-4).
+* Normalisation: inputs and targets standardised with the statistics of the training data at each
+  :meth:`fit` (jannerm standardises inputs only; the targets here too, so that the scalar reward and
+  the state deltas get comparable weight; predictions are returned in the original units).
+* :meth:`fit`: a held-out split (``holdout_ratio``, at most ``max_holdout``), minibatch epochs over
+  a fresh random order per member; after each epoch each member's held-out MSE; a member whose
+  held-out MSE improves by more than 1% (relative) is snapshotted; training stops after
+  ``patience`` epochs without any member improving (or ``max_epochs``), the snapshots are restored
+  and the ``num_elites`` members with the lowest held-out MSE become the elites
+  (:meth:`select_elites`). The model is trained further (warm start) at every call, as MBPO does.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+
+class EnsembleLinear(nn.Module):
+    """``E`` independent linear layers applied to ``[E, N, in]`` in one batched matmul."""
+
+    def __init__(self, ensemble_size: int, in_features: int, out_features: int):
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(ensemble_size, in_features, out_features))
+        self.bias = nn.Parameter(torch.zeros(ensemble_size, 1, out_features))
+        nn.init.trunc_normal_(self.weight, std=1.0 / (2.0 * math.sqrt(in_features)))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class GaussianEnsemble(nn.Module):
+    """``ensemble_size`` Gaussian MLPs ``x [in_dim] -> N(mean, var) [out_dim]``."""
+
+    def __init__(self, in_dim: int, out_dim: int, *, ensemble_size: int = 7, num_elites: int = 5,
+                 hidden: int = 200, layers: int = 4, weight_decay=(2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4),
+                 lr: float = 1e-3):
+        super().__init__()
+        if not 1 <= num_elites <= ensemble_size:
+            raise ValueError(f"num_elites must be in [1, ensemble_size={ensemble_size}], got {num_elites}")
+        self.in_dim, self.out_dim, self.ensemble_size, self.num_elites = in_dim, out_dim, ensemble_size, num_elites
+        sizes = [in_dim] + [hidden] * layers + [2 * out_dim]
+        self.layers = nn.ModuleList(EnsembleLinear(ensemble_size, a, b) for a, b in zip(sizes[:-1], sizes[1:]))
+        decay = list(weight_decay) if isinstance(weight_decay, (list, tuple)) else [float(weight_decay)] * len(self.layers)
+        if len(decay) != len(self.layers):
+            raise ValueError(f"weight_decay needs one value or {len(self.layers)} (one per layer), got {len(decay)}")
+        self.weight_decay = [float(d) for d in decay]
+        self.max_logvar = nn.Parameter(torch.full((1, 1, out_dim), 0.5))
+        self.min_logvar = nn.Parameter(torch.full((1, 1, out_dim), -10.0))
+        for name, dim in (("in_mean", in_dim), ("out_mean", out_dim)):
+            self.register_buffer(name, torch.zeros(dim))
+        for name, dim in (("in_std", in_dim), ("out_std", out_dim)):
+            self.register_buffer(name, torch.ones(dim))
+        self.register_buffer("elites", torch.arange(num_elites))
+        self.optimizer = torch.optim.Adam(self.parameters(), lr=lr)
+
+    # ------------------------------------------------------------------ forward
+    def _forward_normalised(self, xn: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        h = xn if xn.ndim == 3 else xn.unsqueeze(0).expand(self.ensemble_size, *xn.shape)
+        for i, layer in enumerate(self.layers):
+            h = layer(h)
+            if i < len(self.layers) - 1:
+                h = F.silu(h)
+        mean, raw = h.chunk(2, dim=-1)
+        logvar = self.max_logvar - F.softplus(self.max_logvar - raw)
+        logvar = self.min_logvar + F.softplus(logvar - self.min_logvar)
+        return mean, logvar
+
+    @torch.no_grad()
+    def predict(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every member's ``(mean, variance)`` ``[E, N, out_dim]`` in the original units for ``x [N, in_dim]``."""
+        mean_n, logvar_n = self._forward_normalised((x - self.in_mean) / self.in_std)
+        return mean_n * self.out_std + self.out_mean, logvar_n.exp() * self.out_std ** 2
+
+    @torch.no_grad()
+    def predict_elites(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The elites' mixture: mean ``[N, out]`` and total variance (mean of the members'
+        variances + the variance of their means, i.e. aleatoric + epistemic)."""
+        mean, var = self.predict(x)
+        mean, var = mean[self.elites], var[self.elites]
+        mu = mean.mean(0)
+        return mu, var.mean(0) + mean.var(0, unbiased=False)
+
+    # ------------------------------------------------------------------ training
+    def loss(self, xn: torch.Tensor, yn: torch.Tensor) -> torch.Tensor:
+        """Training loss on normalised ``xn [E, N, in]``, ``yn [E, N, out]``."""
+        mean, logvar = self._forward_normalised(xn)
+        nll = (((mean - yn) ** 2) * torch.exp(-logvar) + logvar).mean(dim=(1, 2)).sum()
+        decay = sum(d * 0.5 * (layer.weight ** 2).sum() for d, layer in zip(self.weight_decay, self.layers))
+        bounds = 0.01 * (self.max_logvar.sum() - self.min_logvar.sum())
+        return nll + decay + bounds
+
+    @torch.no_grad()
+    def member_mse(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """Each member's MSE ``[E]`` of its mean on ``(x, y)`` (normalised target units)."""
+        mean_n, _ = self._forward_normalised((x - self.in_mean) / self.in_std)
+        return ((mean_n - ((y - self.out_mean) / self.out_std)) ** 2).mean(dim=(1, 2))
+
+    @torch.no_grad()
+    def select_elites(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """Make the ``num_elites`` members with the lowest MSE on ``(x, y)`` the elites; their losses."""
+        losses = self.member_mse(x, y)
+        self.elites.copy_(torch.argsort(losses)[: self.num_elites].sort().values)
+        return losses
+
+    def set_normaliser(self, x: torch.Tensor, y: torch.Tensor) -> None:
+        for data, mean, std in ((x, self.in_mean, self.in_std), (y, self.out_mean, self.out_std)):
+            mean.copy_(data.mean(0))
+            s = data.std(0, unbiased=False)
+            std.copy_(torch.where(s < 1e-6, torch.ones_like(s), s))
+
+    def fit(self, x: torch.Tensor, y: torch.Tensor, *, batch_size: int = 256, holdout_ratio: float = 0.2,
+            max_holdout: int = 5000, max_epochs: int | None = None, patience: int = 5,
+            improvement: float = 0.01) -> dict[str, float]:
+        """Train on ``x [N, in]``, ``y [N, out]`` with early stopping on a held-out split; sets
+        the elites. Returns ``model/train_loss`` (last epoch's mean NLL per member),
+        ``model/holdout_loss`` (elites' mean held-out MSE) and ``model/epochs``."""
+        n = x.shape[0]
+        perm = torch.randperm(n, device=x.device)
+        n_hold = min(int(n * holdout_ratio), int(max_holdout)) if n >= 2 else 0
+        hold, train = perm[:n_hold], perm[n_hold:]
+        if n_hold == 0:
+            hold = train
+        self.set_normaliser(x[train], y[train])
+        xn, yn = (x - self.in_mean) / self.in_std, (y - self.out_mean) / self.out_std
+        xh, yh = x[hold], y[hold]
+        best = self.member_mse(xh, yh).clone()
+        snapshot = [p.detach().clone() for p in self._member_params()]
+        since, epoch, train_loss = 0, 0, float("nan")
+        n_train = train.numel()
+        batch_size = max(1, min(int(batch_size), n_train))
+        while max_epochs is None or epoch < int(max_epochs):
+            order = train[torch.argsort(torch.rand(self.ensemble_size, n_train, device=x.device), dim=1)]
+            total, batches = 0.0, 0
+            for start in range(0, n_train, batch_size):
+                idx = order[:, start:start + batch_size]
+                loss = self.loss(xn[idx], yn[idx])
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                self.optimizer.step()
+                total, batches = total + float(loss.detach()), batches + 1
+            train_loss = total / max(batches, 1) / self.ensemble_size
+            epoch += 1
+            cur = self.member_mse(xh, yh)
+            better = (best - cur) / best.clamp_min(1e-12) > improvement
+            if bool(better.any()):
+                since = 0
+                best = torch.where(better, cur, best)
+                with torch.no_grad():
+                    for saved, p in zip(snapshot, self._member_params()):
+                        saved[better] = p[better]
+            else:
+                since += 1
+            if since > patience:
+                break
+        with torch.no_grad():  # the best held-out snapshot of every member
+            for saved, p in zip(snapshot, self._member_params()):
+                p.copy_(saved)
+        losses = self.select_elites(xh, yh)
+        return {"model/train_loss": train_loss, "model/holdout_loss": float(losses[self.elites].mean()),
+                "model/epochs": float(epoch)}
+
+    def _member_params(self) -> list[torch.Tensor]:
+        """The per-member parameters (first dim ``E``); the shared log-variance bounds are not snapshotted."""
+        return [p for layer in self.layers for p in (layer.weight, layer.bias)]
+
+    # ------------------------------------------------------------------ checkpoints
+    def full_state_dict(self) -> dict:
+        return {"module": self.state_dict(), "optimizer": self.optimizer.state_dict()}
+
+    def load_full_state_dict(self, state: dict) -> None:
+        self.load_state_dict(state["module"])
+        self.optimizer.load_state_dict(state["optimizer"])

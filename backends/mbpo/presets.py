@@ -1,0 +1,103 @@
+"""Hyper-parameter presets of the MBPO backend and their resolution from ``cfg.algo``.
+
+``paper``: DreamSmooth (Lee et al., ICLR 2024) Table 3 for MBPO, everything else jannerm/mbpo's
+defaults (``examples/config/*``, ``mbpo/static``, ``softlearning`` SAC) as summarised in
+``../shared/notes/paper-settings.md``:
+
+* Table 3 "Layer Size" 512 (Hand, RoboDesk) / 256 (DMC) and "Prediction Head Size" 400 / 200.
+  The paper does not say which network each names. Read here (as in the project notes) as:
+  **layer size = SAC actor and critic hidden width** (``sac_hidden``; jannerm's SAC uses M=256,
+  the DMC value) and **prediction head size = dynamics-model hidden width** (``model_hidden``;
+  jannerm's model default 200, 400 for Humanoid). Both are ``null`` in the preset and resolved from
+  the env name's family (``hand*``, ``robodesk*``, ``dmc*``); other envs get the DMC values.
+  Table 3's demo pre-training steps (30000 Hand/RoboDesk) are not implemented (package docstring).
+* Model: 7 members, 5 elites, 4 hidden swish layers, Adam 1e-3, per-layer weight decay
+  2.5e-5/5e-5/7.5e-5/7.5e-5/1e-4, held-out ratio 0.2 (at most 5000), batch 256, stop after 5
+  epochs without a 1% held-out improvement; retrained every 250 agent steps.
+* Rollouts: 100000 start states every 250 steps, length schedule [20, 150, 1, 1] over epochs of
+  1000 steps, model buffer keeping ``model_retain_epochs`` = 1 epoch, real ratio 0.05.
+* SAC: 2 hidden layers, lr 3e-4, batch 256, gamma 0.99, tau 5e-3, automatic entropy (target
+  -dim(A)), 2 Qs with target networks, 20 updates per agent step, 5000 random steps (the paper
+  replaces them by demonstrations on Hand/RoboDesk), replay 1e6.
+
+``tiny``: a CPU run in minutes. Changes from ``paper``: model width 64 and at most 20 epochs per
+retraining (held-out at most 1000, batch 128), 400 rollout start states, SAC width 64 and batch
+128, 1 update per agent step after 1000 random steps, replay 100k, updates after every 10 agent
+steps (``collect_steps``). Ensemble size, elites, schedules, ratios and SAC constants unchanged.
+
+Any key can be overridden from the Hydra group (``algo.model_hidden=128``); ``null`` means "the
+preset's value".
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+#: DreamSmooth Table 3: env family -> (layer size = SAC width, prediction head size = model width)
+TABLE3 = {"hand": (512, 400), "robodesk": (512, 400), "dmc": (256, 200)}
+DEFAULT_FAMILY = "dmc"
+
+_COMMON: dict[str, Any] = dict(
+    # dynamics model
+    ensemble_size=7, num_elites=5, model_hidden=None, model_layers=4, model_lr=1e-3,
+    model_weight_decay=[2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4], model_batch_size=256,
+    holdout_ratio=0.2, max_holdout=5000, model_patience=5, max_model_epochs=None,
+    model_train_every=250,
+    # model rollouts
+    rollout_batch_size=100_000, rollout_schedule=[20, 150, 1, 1], epoch_length=1000,
+    model_retain_epochs=1, real_ratio=0.05, deterministic_rollouts=False,
+    # SAC
+    sac_hidden=None, sac_layers=2, lr=3e-4, batch_size=256, gamma=0.99, tau=5e-3,
+    target_entropy="auto", alpha_init=1.0, update_ratio=20.0,
+    # data and loop
+    learning_starts=5000, buffer_size=1_000_000, collect_steps=1, num_envs=1,
+)
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": dict(_COMMON),
+    "tiny": {
+        **_COMMON,
+        "model_hidden": 64, "max_model_epochs": 20, "max_holdout": 1000, "model_batch_size": 128,
+        "rollout_batch_size": 400, "sac_hidden": 64, "batch_size": 128, "update_ratio": 1.0,
+        "learning_starts": 1000, "buffer_size": 100_000, "collect_steps": 10,
+    },
+}
+
+from dreamsmooth.backends.registry import SHARED_ALGO_KEYS as _NON_PARAMS  # noqa: E402
+
+
+def family(env_name: str) -> str:
+    name = str(env_name or "").lower()
+    for fam in TABLE3:
+        if name.startswith(fam):
+            return fam
+    return DEFAULT_FAMILY
+
+
+def resolve(algo_cfg: Any, env_name: str = "") -> dict[str, Any]:
+    """Preset values overridden by non-null keys of ``algo_cfg``; Table 3 widths filled in."""
+    items = dict(algo_cfg.items()) if algo_cfg is not None else {}
+    preset = items.get("preset") or "tiny"
+    if preset not in PRESETS:
+        raise ValueError(f"unknown mbpo preset {preset!r}; choose from {sorted(PRESETS)}")
+    p = dict(PRESETS[preset])
+    for k, v in items.items():
+        if k in _NON_PARAMS or v is None:
+            continue
+        if k not in p:
+            raise KeyError(f"unknown mbpo key algo.{k}")
+        p[k] = v
+    sac_width, model_width = TABLE3[family(env_name)]
+    if p["sac_hidden"] is None:
+        p["sac_hidden"] = sac_width
+    if p["model_hidden"] is None:
+        p["model_hidden"] = model_width
+    p["rollout_schedule"] = [int(v) for v in p["rollout_schedule"]]
+    if len(p["rollout_schedule"]) != 4:
+        raise ValueError(f"rollout_schedule is [min_epoch, max_epoch, min_length, max_length], got {p['rollout_schedule']}")
+    if not 0.0 <= float(p["real_ratio"]) <= 1.0:
+        raise ValueError(f"real_ratio must lie in [0, 1], got {p['real_ratio']}")
+    wd = p["model_weight_decay"]
+    p["model_weight_decay"] = [float(v) for v in wd] if isinstance(wd, (list, tuple)) or hasattr(wd, "__iter__") else float(wd)
+    p["preset"] = preset
+    return p

@@ -1,0 +1,239 @@
+"""MBPO backend (dreamsmooth.backends.mbpo): ensemble, elites, rollout schedule, buffers, presets."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+
+from dreamsmooth import RewardSmoother
+from dreamsmooth.backends.common import loop
+from dreamsmooth.backends.common.replay import make_replay, stored_steps
+from dreamsmooth.backends.common.replay_log import load_run
+from dreamsmooth.backends.mbpo import build_agent, presets
+from dreamsmooth.backends.mbpo.buffers import SeenSteps, TransitionBuffer, model_buffer_capacity, rollout_length
+from dreamsmooth.backends.mbpo.ensemble import GaussianEnsemble
+
+torch.set_num_threads(1)
+
+SMALL = dict(ensemble_size=3, num_elites=2, model_hidden=16, max_model_epochs=3, model_batch_size=32,
+             max_holdout=200, model_train_every=50, rollout_batch_size=16, sac_hidden=16, batch_size=16,
+             update_ratio=0.5, learning_starts=100, collect_steps=10)
+
+
+def cfg_for(env="spike", env_options=None, steps=200, smooth=None, **algo):
+    return OmegaConf.create(dict(
+        algo={"name": "mbpo", "preset": "tiny", **SMALL, **algo},
+        env=dict(name=env, options={"length": 50, **(env_options or {})}),
+        smooth=smooth or {"kernel": "none"}, seed=0, steps=steps, eval_every=100, eval_episodes=1,
+        checkpoint_every=100, device="cpu", logger="csv", threads=1))
+
+
+def agent_for(cfg):
+    return build_agent(cfg, loop.make_env(cfg.env.name, cfg.env.options, 0), "cpu")
+
+
+# ---------------------------------------------------------------------------- ensemble
+def _target(x):
+    return torch.cat([torch.sin(3 * x), x ** 2], -1)
+
+
+def test_ensemble_fits_a_known_function_and_its_variance_grows_off_the_data():
+    torch.manual_seed(0)
+    x = torch.rand(1000, 1) * 2 - 1
+    y = _target(x) + 0.01 * torch.randn(1000, 2)
+    model = GaussianEnsemble(1, 2, ensemble_size=5, num_elites=3, hidden=32, layers=4, weight_decay=1e-5)
+    out = model.fit(x, y, batch_size=64, max_epochs=150, patience=30)
+    assert out["model/epochs"] >= 10 and out["model/holdout_loss"] < 0.05
+    xt = torch.linspace(-0.9, 0.9, 101).unsqueeze(-1)
+    mean, var_in = model.predict_elites(xt)
+    assert float(((mean - _target(xt)) ** 2).mean()) < 0.01
+    # per-member Gaussians: each elite's mean is close too, and its variance is bounded by the learned logvar bounds
+    m, v = model.predict(xt)
+    assert m.shape == (5, 101, 2) and bool((v > 0).all())
+    xo = torch.tensor([[-4.0], [-3.0], [3.0], [4.0]])
+    _, var_off = model.predict_elites(xo)
+    assert float(var_off.mean()) > 10 * float(var_in.mean())
+    assert float(var_off.min()) > float(var_in.max())
+
+
+def test_elites_are_the_members_with_the_lowest_held_out_loss():
+    torch.manual_seed(1)
+    x = torch.rand(600, 1) * 2 - 1
+    y = _target(x)
+    model = GaussianEnsemble(1, 2, ensemble_size=6, num_elites=3, hidden=16, layers=2, weight_decay=1e-5)
+    model.fit(x, y, batch_size=64, max_epochs=40)
+    with torch.no_grad():  # ruin members 0, 2, 5
+        for layer in model.layers:
+            for e in (0, 2, 5):
+                layer.weight[e] += 3.0 * torch.randn_like(layer.weight[e])
+    losses = model.select_elites(x, y)
+    assert model.elites.tolist() == sorted(torch.argsort(losses)[:3].tolist()) == [1, 3, 4]
+    # fit's own selection on its held-out split (no training epochs: the ruined members stay ruined)
+    model.elites.copy_(torch.tensor([0, 2, 5]))
+    model.fit(x, y, max_epochs=0)
+    assert model.elites.tolist() == [1, 3, 4]
+
+
+def test_ensemble_checks_its_settings():
+    with pytest.raises(ValueError, match="num_elites"):
+        GaussianEnsemble(2, 2, ensemble_size=3, num_elites=4)
+    with pytest.raises(ValueError, match="weight_decay"):
+        GaussianEnsemble(2, 2, layers=4, weight_decay=[1e-5, 1e-5])
+
+
+# ---------------------------------------------------------------------------- schedule and buffers
+def test_rollout_length_schedule_at_hand_computed_epochs():
+    assert [rollout_length([20, 150, 1, 1], e) for e in (0, 20, 100, 150, 1000)] == [1, 1, 1, 1, 1]
+    hopper = [20, 150, 1, 15]  # 1 + (e - 20) / 130 * 14, truncated
+    assert [rollout_length(hopper, e) for e in (0, 20, 21, 30, 85, 149, 150, 400)] == [1, 1, 1, 2, 8, 14, 15, 15]
+    # the model buffer keeps model_retain_epochs epochs of rollouts (jannerm's pool size)
+    assert model_buffer_capacity(100_000, 1, 1000, 250, 1) == 400_000
+    assert model_buffer_capacity(400, 3, 1000, 250, 2) == 9600
+    # the agent's clock: learning_starts + updates / update_ratio; epochs after learning starts
+    agent = agent_for(cfg_for(learning_starts=100, update_ratio=0.5, epoch_length=10, rollout_schedule=[2, 6, 1, 5]))
+    agent.counters["updates"] = 50  # 100 agent steps after learning started
+    assert agent.clock == 200.0 and agent.epoch == 10
+    agent.counters["updates"] = 9  # 18 steps: epoch 1
+    assert agent.epoch == 1 and rollout_length(agent.p["rollout_schedule"], agent.epoch) == 1
+    agent.counters["updates"] = 20  # epoch 4: 1 + (4 - 2) / 4 * 4 = 3
+    assert rollout_length(agent.p["rollout_schedule"], agent.epoch) == 3
+
+
+def test_transition_buffer_is_circular_and_resizes_keeping_the_newest():
+    buf = TransitionBuffer(5, 1, 1, "cpu")
+    for i in range(7):
+        t = torch.tensor([[float(i)]])
+        buf.add(observation=t, action=t, reward=t, next_observation=t, terminated=torch.zeros(1, 1, dtype=torch.bool))
+    assert len(buf) == 5 and buf.all()["reward"].reshape(-1).tolist() == [2, 3, 4, 5, 6]
+    buf.resize(3)
+    assert buf.all()["reward"].reshape(-1).tolist() == [4, 5, 6]
+    other = TransitionBuffer(1, 1, 1, "cpu")
+    other.load_state_dict(buf.state_dict())
+    assert other.all()["reward"].reshape(-1).tolist() == [4, 5, 6] and other.capacity == 3
+    seen = SeenSteps("cpu")
+    assert seen.new(torch.tensor([0, 0, 1, 0]), torch.tensor([3, 3, 3, 4])).tolist() == [True, False, True, True]
+    assert seen.new(torch.tensor([1, 1]), torch.tensor([3, 2000])).tolist() == [False, True]
+
+
+# ---------------------------------------------------------------------------- smoothed real data, unsmoothed model data
+def _batch(n, step0, obs_dim=4):
+    """Loop-like ``[n, 1]`` transitions whose smoothed reward differs from the raw one."""
+    obs = torch.randn(n, 1, obs_dim)
+    action = torch.rand(n, 1, 1) * 2 - 1
+    nxt = obs + 0.1 * action
+    raw = (torch.rand(n, 1, 1) < 0.2).float()
+    smoothed = 0.3 * raw + 0.05 + 0.01 * obs[..., :1]  # distinct values, none equal to a raw one
+    return TensorDict({
+        "observation": obs, "action": action, "is_init": torch.zeros(n, 1, 1, dtype=torch.bool),
+        "stream_id": torch.zeros(n, 1, dtype=torch.long), "stream_step": torch.arange(step0, step0 + n).reshape(n, 1),
+        "next": {"observation": nxt, "reward": smoothed, "reward_raw": raw,
+                 "done": torch.zeros(n, 1, 1, dtype=torch.bool), "terminated": torch.zeros(n, 1, 1, dtype=torch.bool),
+                 "truncated": torch.zeros(n, 1, 1, dtype=torch.bool)}}, [n, 1])
+
+
+def test_the_model_buffer_holds_model_predictions_and_the_model_learns_the_smoothed_reward():
+    torch.manual_seed(0)
+    agent = agent_for(cfg_for(deterministic_rollouts=True, model_train_every=10, update_ratio=1.0,
+                              rollout_schedule=[0, 1, 1, 3], epoch_length=5))
+    batches = [_batch(16, 16 * i) for i in range(30)]
+    rows = [agent.update(b) for b in batches]
+    assert agent.counters["model_trainings"] == 4 and any("model/holdout_loss" in r for r in rows)
+    assert any("sac/entropy" in r for r in rows) and all("model_buffer_size" in r for r in rows)
+    # the real copy: every transition once, with the smoothed reward (never reward_raw)
+    handed = torch.cat([b.reshape(-1).get(("next", "reward")) for b in batches]).reshape(-1)
+    real = agent.real.all()["reward"].reshape(-1)
+    torch.testing.assert_close(real, handed)
+    raw = torch.cat([b.reshape(-1).get(("next", "reward_raw")) for b in batches]).reshape(-1)
+    assert not torch.equal(real, raw)
+    _, y = agent.model_dataset()
+    torch.testing.assert_close(y[:, 0], handed)  # the model's reward targets are the smoothed rewards
+    # the model buffer: each reward is an elite's (deterministic) prediction at (s, a); none is a real one
+    data = agent.model_data.all()
+    assert len(agent.model_data) > 0 and set(data) == {"observation", "action", "reward", "next_observation", "terminated"}
+    assert agent.rollout_len == 3  # the schedule reached its maximum
+    mean, _ = agent.model.predict(torch.cat([data["observation"], data["action"]], -1))
+    # the buffer's newest rollout was made by the current model
+    newest = slice(len(agent.model_data) - 16 * agent.rollout_len, None)
+    pred = mean[agent.model.elites][:, newest, 0]  # [elites, N]
+    gap = (pred - data["reward"][newest, 0]).abs().min(0).values
+    assert float(gap.max()) < 1e-5
+    nxt_gap = (mean[agent.model.elites][:, newest, 1:] + data["observation"][newest] - data["next_observation"][newest])
+    assert float(nxt_gap.abs().amax(-1).min(0).values.max()) < 1e-5
+    assert not bool(torch.isin(data["reward"].reshape(-1), torch.cat([handed, raw])).any())
+    assert not bool(data["terminated"].any())
+
+
+def test_the_loop_trains_the_model_on_the_replays_smoothed_rewards(tmp_path):
+    seen = {}
+
+    def spy_build(cfg, env, device):
+        seen["agent"] = build_agent(cfg, env, device)
+        return seen["agent"]
+
+    gauss = {"kernel": "gaussian", "sigma": 2.0}
+    cfg = cfg_for(env_options={"reward": "dense"}, smooth=gauss, steps=200)
+    out = loop.train(cfg, tmp_path, spy_build)
+    agent = seen["agent"]
+    assert out["updates"] >= 1 and agent.counters["model_trainings"] >= 2
+    rb, transform = make_replay(agent.spec, 402, RewardSmoother(**gauss))
+    state, _ = load_run(tmp_path, rb)
+    steps = stored_steps(rb[: len(rb)])
+    actions = steps.get("action").reshape(-1)
+    smoothed, raw = steps.get(("next", "reward")).reshape(-1), steps.get(("next", "reward_raw")).reshape(-1)
+    real = agent.real.all()
+    assert len(agent.real) >= 50
+    idx = (real["action"].reshape(-1, 1) == actions.reshape(1, -1)).float().argmax(1)  # random actions: unique
+    torch.testing.assert_close(real["action"].reshape(-1), actions[idx])
+    torch.testing.assert_close(real["reward"].reshape(-1), smoothed[idx])
+    assert float((real["reward"].reshape(-1) - raw[idx]).abs().max()) > 1e-3  # smoothing changed them
+
+
+# ---------------------------------------------------------------------------- refusals, presets, checkpoints
+def test_a_pixel_env_is_refused_with_the_observation_keys_it_needs(tmp_path):
+    cfg = cfg_for(env="spike-pixel")
+    with pytest.raises(ValueError, match=r"MBPO needs state observations.*'observation'.*pixels"):
+        agent_for(cfg)
+    with pytest.raises(ValueError, match="MBPO needs state observations"):
+        loop.train(cfg, tmp_path, build_agent)
+    with pytest.raises(ValueError, match="continuous"):
+        agent_for(cfg_for(env_options={"actions": "discrete"}))
+    # a pixel env that also has the state vector is used through its state
+    agent = agent_for(cfg_for(env="spike-pixel", env_options={"with_state": True}))
+    assert agent.spec.obs_keys == ("observation",)
+
+
+def test_presets_follow_table_3():
+    hand = presets.resolve(OmegaConf.create({"preset": "paper"}), "hand")
+    assert (hand["sac_hidden"], hand["model_hidden"]) == (512, 400)
+    assert presets.resolve(OmegaConf.create({"preset": "paper"}), "robodesk-proprio")["sac_hidden"] == 512
+    dmc = presets.resolve(OmegaConf.create({"preset": "paper"}), "dmc-walker-walk")
+    assert (dmc["sac_hidden"], dmc["model_hidden"]) == (256, 200)
+    for k, v in dict(ensemble_size=7, num_elites=5, model_layers=4, model_train_every=250, rollout_batch_size=100_000,
+                     rollout_schedule=[20, 150, 1, 1], model_retain_epochs=1, real_ratio=0.05, lr=3e-4,
+                     batch_size=256, gamma=0.99, tau=5e-3, update_ratio=20.0, learning_starts=5000).items():
+        assert hand[k] == v, k
+    with pytest.raises(KeyError, match="algo.nope"):
+        presets.resolve(OmegaConf.create({"preset": "tiny", "nope": 1}))
+    with pytest.raises(ValueError, match="rollout_schedule"):
+        presets.resolve(OmegaConf.create({"preset": "tiny", "rollout_schedule": [1, 2, 3]}))
+
+
+def test_state_dict_round_trip():
+    torch.manual_seed(0)
+    cfg = cfg_for(model_train_every=10, update_ratio=1.0)
+    agent = agent_for(cfg)
+    for i in range(12):
+        agent.update(_batch(16, 16 * i))
+    state = agent.state_dict()
+    torch.manual_seed(123)
+    other = agent_for(cfg)
+    other.load_state_dict(state)
+    ep = _batch(20, 0).reshape(-1)
+    torch.testing.assert_close(other.predict_rewards(ep), agent.predict_rewards(ep))
+    obs = TensorDict({"observation": ep.get("observation"), "is_init": ep.get("is_init")}, [20])
+    torch.testing.assert_close(other.act(obs, None, False)[0], agent.act(obs, None, False)[0])
+    assert other.counters == agent.counters and len(other.model_data) == len(agent.model_data)
+    torch.testing.assert_close(other.real.all()["reward"], agent.real.all()["reward"])
+    assert other.store_real(_batch(16, 0)) == 0  # the copied steps are remembered
