@@ -39,6 +39,9 @@ SMALL = {
     "tdmpc": dict(latent_dim=32, mlp_dim=32, enc_dim=32, num_channels=8, num_samples=16, num_elites=4,
                   num_pi_trajs=2, iterations=1, batch_size=16, seed_steps=100, pretrain_updates=10,
                   update_ratio=0.1, collect_steps=10),
+    "mbpo": dict(ensemble_size=3, num_elites=2, model_hidden=16, max_model_epochs=3, model_batch_size=32,
+                 max_holdout=200, model_train_every=50, rollout_batch_size=16, sac_hidden=16, batch_size=16,
+                 update_ratio=0.5, learning_starts=100, collect_steps=10),
 }
 GAUSS = {"kernel": "gaussian", "sigma": 2.0}
 
