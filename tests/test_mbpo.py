@@ -9,7 +9,7 @@ from tensordict import TensorDict
 
 from dreamsmooth import RewardSmoother
 from dreamsmooth.backends.common import loop
-from dreamsmooth.backends.common.replay import make_replay, stored_steps
+from dreamsmooth.backends.common.replay import make_replay
 from dreamsmooth.backends.common.replay_log import load_run
 from dreamsmooth.backends.mbpo import build_agent, presets
 from dreamsmooth.backends.mbpo.buffers import SeenSteps, TransitionBuffer, model_buffer_capacity, rollout_length
@@ -28,6 +28,12 @@ def cfg_for(env="spike", env_options=None, steps=200, smooth=None, **algo):
         env=dict(name=env, options={"length": 50, **(env_options or {})}),
         smooth=smooth or {"kernel": "none"}, seed=0, steps=steps, eval_every=100, eval_episodes=1,
         checkpoint_every=100, device="cpu", logger="csv", threads=1))
+
+
+def stored_steps(data):
+    """The step entries of stored replay data (the replay's reset entries, where it has them, dropped)."""
+    reset = data.get("reset_entry", None)
+    return data if reset is None else data[~reset.reshape(data.shape)]
 
 
 def agent_for(cfg):
