@@ -25,7 +25,8 @@ from dreamsmooth import RewardSmoother
 from dreamsmooth.backends import registry
 from dreamsmooth.backends.common import checkpoint, metrics
 from dreamsmooth.backends.common.loop import make_env
-from dreamsmooth.backends.common.replay import STEP_KEY, STREAM_KEY, TRAJ_KEY, make_replay
+from dreamsmooth.backends.common.replay import (EPISODE_KEY, RESET_KEY, STEP_KEY, STREAM_KEY, TRAJ_KEY, make_replay,
+                                                stored_steps, transitions)
 from dreamsmooth.backends.common.replay_log import load_run
 from dreamsmooth.backends.common.schedules import Every, Ratio
 
@@ -73,7 +74,13 @@ def stored(cfg, run_dir):
 
 def check_episodes_smoothed(data, smooth):
     """Every finished episode in storage holds exactly the smoothed rewards (hand-written reference)
-    and its raw ones; returns the number of finished episodes checked."""
+    and its raw ones, its steps consecutive after its reset entry, ``is_init`` on its first step;
+    returns the number of finished episodes checked."""
+    resets = data[data.get(RESET_KEY).reshape(-1)]
+    assert bool((resets.get(("next", "reward_raw")) == 0).all()) and bool(resets.get(("next", "done")).all())
+    assert len(resets) == 0 or float(resets.get(("next", "reward")).abs().max()) < 1e-6
+    reset_step = dict(zip(resets.get(EPISODE_KEY).tolist(), resets.get(STEP_KEY).tolist()))
+    data = stored_steps(data)
     kind = smooth["kernel"]
     taps = kernel_taps(kind, **{k: v for k, v in smooth.items() if k != "kernel"})
     traj = data.get(TRAJ_KEY).reshape(-1)
@@ -86,6 +93,9 @@ def check_episodes_smoothed(data, smooth):
         idx = (traj == tid).nonzero().reshape(-1)
         idx = idx[steps[idx].argsort()]
         assert torch.all(steps[idx].diff() == 1), "an episode's steps are not consecutive"
+        first = data.get("is_init").reshape(-1)[idx]
+        assert bool(first[0]) and not bool(first[1:].any())
+        assert reset_step.get(tid, int(steps[idx[0]]) - 1) == int(steps[idx[0]]) - 1  # its reset entry just before
         if not bool(done[idx[-1]]):
             continue  # the open episode (its tail is still pending in the transform)
         np.testing.assert_allclose(r[idx.numpy()], return_preserving(raw[idx.numpy()], taps, 1.0), atol=1e-5)
@@ -131,9 +141,10 @@ def test_train_loop(tmp_path, algo, obs, actions, smooth):
     np.testing.assert_array_equal(c["source"] > 0, c["raw"] > 0)  # spike: source 1 = the hit
     # the replay: every step once, the smoothed rewards of every finished episode, raw ones kept
     data, transform, state = stored(cfg, tmp_path)
-    assert len(data) + transform.pending_steps == 200
+    assert len(stored_steps(data)) + transform.pending_steps == 200
     assert check_episodes_smoothed(data, smooth or {"kernel": "none"}) >= 3
-    assert bool(data.get("is_init").reshape(-1)[data.get(STEP_KEY).reshape(-1) % 50 == 0].all())
+    assert int(data.get(RESET_KEY).sum()) == 4  # one reset entry per episode
+    assert obs not in data.keys()  # each observation once: no root observations in storage
     assert state["smoother"]["name"] == (smooth or {"kernel": "none"})["kernel"]
 
 
@@ -188,12 +199,12 @@ def test_resume_after_sigkill(tmp_path, algo, num_envs):
         if proc.poll() is None:
             proc.kill()
     before, tr_before, st_before = stored(cfg, run_dir)
-    assert st_before["step"] < 600 and len(before) + tr_before.pending_steps == st_before["step"]
+    assert st_before["step"] < 600 and len(stored_steps(before)) + tr_before.pending_steps == st_before["step"]
     out = subprocess.run(cmd, env=env, timeout=400, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-3000:]
     assert f"resuming {run_dir} from agent step {st_before['step']}" in out.stdout
     after, tr_after, st_after = stored(cfg, run_dir)
-    assert st_after["step"] == 600 and len(after) + tr_after.pending_steps == 600
+    assert st_after["step"] == 600 and len(stored_steps(after)) + tr_after.pending_steps == 600
     for sid in range(num_envs):
         ids = after.get(STEP_KEY)[after.get(STREAM_KEY) == sid]
         assert ids.numel() > 0 and ids.unique().numel() == ids.numel()
@@ -201,7 +212,7 @@ def test_resume_after_sigkill(tmp_path, algo, num_envs):
     assert check_episodes_smoothed(after, GAUSS) >= 5
     # the envs were reseeded on resume: no episode starts as an earlier one did (a fresh env with
     # the run's seed would replay episode 0's reset)
-    starts = after.get("observation")[after.get("is_init").reshape(-1)]
+    starts = after.get(("next", "observation"))[after.get(RESET_KEY).reshape(-1)]
     assert len(starts) >= 6 and torch.unique(starts, dim=0).shape[0] == len(starts)
     upd = [float(r[metrics.UPDATES]) for r in rows_of(run_dir) if r.get(metrics.UPDATES)]
     assert upd == sorted(upd)
@@ -342,7 +353,7 @@ def test_several_envs_then_a_longer_budget_extends_the_run(tmp_path, algo):
     again = registry.train_fn(algo)(cfg, tmp_path)
     assert again[metrics.UPDATES] == out[metrics.UPDATES]
     data, transform, state = stored(cfg, tmp_path)
-    assert state["capacity"] >= 300 and len(data) + transform.pending_steps == 300
+    assert state["capacity"] >= 300 and len(stored_steps(data)) + transform.pending_steps == 300
     torch.testing.assert_close(data[: len(old)].get(("next", "reward")), old.get(("next", "reward")))
     for i in range(3):
         steps = data.get(STEP_KEY)[data.get(STREAM_KEY) == i].sort().values
@@ -354,13 +365,14 @@ def test_several_envs_then_a_longer_budget_extends_the_run(tmp_path, algo):
     rb, tr = make_replay(spec, state["capacity"], RewardSmoother(**cfg.smooth), spec.num_envs)
     load_run(tmp_path, rb)
     for _ in range(10):
-        w = rb.sample()
+        w = transitions(rb.sample(), spec.obs_keys)
         assert w.shape == (spec.batch_size, spec.length)
-        sid, step, traj = w.get(STREAM_KEY), w.get(STEP_KEY), w.get(TRAJ_KEY)
+        sid, step, episode = w.get(STREAM_KEY), w.get(STEP_KEY), w.get(EPISODE_KEY)
         assert bool((sid == sid[:, :1]).all()) and bool((step.diff(dim=1) == 1).all())
+        same = episode[:, 1:] == episode[:, :-1]  # root obs of step t+1 = next obs of step t in an episode
+        torch.testing.assert_close(w.get("observation")[:, 1:][same], w.get(("next", "observation"))[:, :-1][same])
         if not spec.across_episodes:
-            assert bool((traj == traj[:, :1]).all())
-            torch.testing.assert_close(w.get("observation")[:, 1:], w.get(("next", "observation"))[:, :-1])
+            assert bool(same.all()) and not bool(w.get(RESET_KEY).any())  # length real transitions
     cfg.algo.num_envs, cfg.steps = 2, 400
     with pytest.raises(ValueError, match="num_envs"):
         registry.train_fn(algo)(cfg, tmp_path)

@@ -9,7 +9,7 @@ from omegaconf import OmegaConf
 from dreamsmooth import RewardSmoother
 from dreamsmooth.backends import dreamer
 from dreamsmooth.backends.common import metrics
-from dreamsmooth.backends.common.replay import STEP_KEY, make_replay
+from dreamsmooth.backends.common.replay import STEP_KEY, make_replay, stored_steps
 from dreamsmooth.backends.common.replay_log import load_run
 from dreamsmooth.backends.dreamer.agent import model_config
 from dreamsmooth.envs import make
@@ -49,10 +49,11 @@ def test_memmap_replay_runs_and_resumes_from_its_checkpoint(tmp_path):
     cfg.steps = 240
     assert dreamer.train(cfg, tmp_path)[metrics.AGENT_STEPS] == 240
     spec = dreamer.Dreamer({"observation": (4,)}, make("spike").action_spec, model_config(cfg), "cpu").spec
-    rb, transform = make_replay(spec, 240, RewardSmoother(**smooth), scratch_dir=tmp_path / "check")
+    capacity = torch.load(tmp_path / "checkpoint" / "state.pt", weights_only=False)["capacity"]
+    rb, transform = make_replay(spec, capacity, RewardSmoother(**smooth), scratch_dir=tmp_path / "check")
     state, _ = load_run(tmp_path, rb)
     transform.load_state_dict(state["transform"])
-    assert len(rb) + transform.pending_steps == 240
+    assert len(stored_steps(rb[: len(rb)])) + transform.pending_steps == 240
     assert torch.equal(rb[: len(rb)][STEP_KEY].sort().values, torch.arange(len(rb)))
     with pytest.raises(ValueError, match="replay storage must be one of"):
         make_replay(dataclasses.replace(spec, storage="disk"), 10, RewardSmoother("none"))

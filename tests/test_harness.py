@@ -19,6 +19,8 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from dreamsmooth.backends.common import metrics
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks"
 CONF = BENCH / "conf"
@@ -96,7 +98,8 @@ def write_chain_run(run_dir, algo, kernel, seed, iterations=4, **smooth_override
         predicted = model[states]
         step = it * 40
         diagnostics.save_reward_curves(run_dir, step, 0, raw, smoother(raw), predicted, source)
-        log.log(step, {"eval/return": float(raw.sum()), "train/return_raw": float(raw.sum())})
+        log.log(step, {metrics.EVAL_RETURN: float(raw.sum()), metrics.TRAIN_RETURN: float(raw.sum()),
+                       metrics.ENV_STEPS: float(2 * step)})
     log.close()
 
 
@@ -274,7 +277,7 @@ def test_tiny_run_writes_results_and_resumes(tmp_path, algo, env, smooth):
     assert saved.env.name == env and saved.smooth.kernel == smooth and saved.algo.name == algo
     rows = _rows(run_dir / "metrics.csv")
     assert rows and max(int(r["step"]) for r in rows) == 300
-    evals = [r for r in rows if r.get("eval/return") or r.get("eval/return_raw")]
+    evals = [r for r in rows if r.get(metrics.EVAL_RETURN)]
     assert len(evals) >= 2
     curves = sorted((run_dir / "curves").glob("*.npz"))
     assert curves

@@ -13,7 +13,7 @@ from tensordict import TensorDict
 
 from dreamsmooth import RewardSmoother
 from dreamsmooth.backends.common.agent import TrainSpec
-from dreamsmooth.backends.common.replay import TRAJ_KEY, make_replay
+from dreamsmooth.backends.common.replay import EPISODE_KEY, RESET_KEY, TRAJ_KEY, make_replay, transitions
 
 
 def spec(batch_size: int, length: int, across_episodes: bool = True) -> TrainSpec:
@@ -32,6 +32,8 @@ def _chunk(t0: int, n: int, done_at: set[int], rewards: np.ndarray) -> TensorDic
             "is_init": torch.zeros(n, 1, dtype=torch.bool),
             "stream_id": torch.zeros(n, dtype=torch.long),
             "collector": {"traj_ids": torch.tensor([sum(1 for d in done_at if d < int(i)) for i in idx])},
+            "episode_id": torch.tensor([sum(1 for d in done_at if d < int(i)) for i in idx]),
+            "reset_entry": torch.zeros(n, 1, dtype=torch.bool),
             "next": {
                 "observation": (idx + 1).float().unsqueeze(-1),
                 "reward": torch.as_tensor(rewards[t0 : t0 + n], dtype=torch.float32).unsqueeze(-1),
@@ -55,10 +57,10 @@ def test_windows_stay_consecutive_when_the_buffer_wraps(capacity):
     jumps = samples = 0
     for c in range(40):
         rb.extend(_chunk(c * chunk, chunk, done_at, rewards))
-        if len(rb) < L + 1:
+        if len(rb) < L + 2:
             continue
         for _ in range(20):
-            obs = rb.sample()["observation"].reshape(B, L)
+            obs = rb.sample()["observation"].reshape(B, L + 1)  # L + 1 entries per window
             jumps += int(((obs[:, 1:] - obs[:, :-1]) != 1).sum())
             samples += 1
     assert len(rb) == capacity and samples > 500
@@ -84,24 +86,32 @@ def test_stored_rewards_are_smoothed_per_episode():
         np.testing.assert_allclose(smoothed[a:b], gaussian_filter1d(rewards[a:b], 2.0, mode="nearest", truncate=4.0), atol=1e-5)
 
 
-def test_within_episode_windows_stay_in_one_episode_and_read_smoothed_rewards():
-    """across_episodes=False (TD-MPC): ``length`` transitions of one episode per window, H + 1
-    observations (root of each step plus the last step's next), the smoothed reward."""
+def test_within_episode_windows_are_real_transitions_with_rebuilt_root_observations():
+    """across_episodes=False (TD-MPC): L + 1 entries of one episode per window; transitions() gives
+    L steps whose root observation is the previous entry's next observation (the reset entry's at
+    an episode's first step), all real transitions, rewards as stored."""
     torch.manual_seed(0)
     B, L = 32, 3
     rb, transform = make_replay(spec(B, L, across_episodes=False), 1000, RewardSmoother("gaussian", sigma=1.5))
     rewards = np.random.default_rng(0).random(60)
     done_at = {19, 31, 59}
-    for t0 in range(0, 60, 7):
-        rb.extend(_chunk(t0, min(7, 60 - t0), done_at, rewards))
+    for a, b in ((0, 20), (20, 32), (32, 60)):  # each episode: its reset entry (obs a), then its steps
+        ep = sum(1 for d in done_at if d < a)
+        reset = _chunk(a, 1, {a}, np.zeros(61))  # reward 0, done
+        reset["next", "observation"] = torch.tensor([[float(a)]])
+        reset["reset_entry"] = torch.ones(1, 1, dtype=torch.bool)
+        reset["episode_id"] = torch.tensor([ep])
+        reset["collector", "traj_ids"] = torch.tensor([10_000 + ep])
+        rb.extend(reset)
+        for t0 in range(a, b, 7):
+            rb.extend(_chunk(t0, min(7, b - t0), done_at, rewards))
     transform.flush(rb)
     data = rb[: len(rb)]
-    for a, b in ((0, 20), (20, 32), (32, 60)):
-        m = (data["observation"].squeeze(-1) >= a) & (data["observation"].squeeze(-1) < b)
-        np.testing.assert_allclose(data["next", "reward_raw"][m].squeeze(-1).numpy(), rewards[a:b], atol=1e-6)
+    steps = data[~data["reset_entry"].reshape(-1)]
+    np.testing.assert_allclose(steps["next", "reward_raw"].squeeze(-1).numpy(), rewards, atol=1e-6)
     for _ in range(20):
-        w = rb.sample()
+        w = transitions(rb.sample(), ("observation",))
         assert w.shape == (B, L)
-        ids = w[TRAJ_KEY]
-        assert (ids == ids[:, :1]).all()
+        assert not w[RESET_KEY].any() and (w[EPISODE_KEY] == w[EPISODE_KEY][:, :1]).all()
+        torch.testing.assert_close(w["next", "observation"], w["observation"] + 1)  # obs_t = index t
         torch.testing.assert_close(w["observation"][:, 1:], w["next", "observation"][:, :-1])

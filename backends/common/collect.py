@@ -2,11 +2,20 @@
 
 A plain ``env.step`` loop rather than torchrl's ``Collector``: the agents are recurrent (DreamerV3's
 RSSM state, TD-MPC's warm-started MPPI mean) and their state lives here, per env, between chunks;
-and the loop's counters must be exact for resuming. Random actions (one
-draw per env and step, as torchrl's collector draws them: ``env.rand_action``) replace the policy before learning starts.
+and the loop's counters must be exact for resuming. Random actions (one draw per env and step, as
+torchrl's collector draws them: ``env.rand_action``) replace the policy before learning starts.
 
-Each env is one replay *stream* (``stream_id`` = its index); every step gets the stream's step
-counter and the episode's id, both continued across resumes (:meth:`EnvStepper.state_dict`).
+What is stored: each observation once (see :mod:`.replay`). A step keeps only its *next*
+observation (``("next", obs)``), and each episode begins with one *reset entry* holding the reset
+observation as its ``("next", obs)`` (the reference's layout: one reset step per episode, reward 0);
+the root observation of a step is the next observation of the entry before it in the same stream,
+rebuilt at sampling time (:func:`.replay.transitions`).
+
+Each env is one replay *stream* (``stream_id`` = its index); every entry gets the stream's entry
+counter (``stream_step``) and its episode's id (``episode_id``); both continue across resumes
+(:meth:`EnvStepper.state_dict`). A reset entry is its own one-step episode for the smoothing
+transform (``("collector", "traj_ids")`` = :data:`.replay.RESET_ID_OFFSET` + episode id, done, reward
+0): the episodes' smoothed rewards are exactly what they are without it.
 """
 
 from __future__ import annotations
@@ -19,7 +28,7 @@ from torchrl.envs.utils import step_mdp
 from dreamsmooth import RewardSmoother
 
 from .agent import IS_INIT
-from .replay import STEP_KEY, STREAM_KEY, TRAJ_KEY
+from .replay import EPISODE_KEY, RESET_ID_OFFSET, RESET_KEY, STEP_KEY, STREAM_KEY, TRAJ_KEY
 
 #: ``("next", k)`` entries stored for every step besides the observations.
 NEXT_KEYS = ("reward", "done", "terminated", "truncated", "reward_source")
@@ -32,11 +41,15 @@ def observation_batch(tds: list[TensorDictBase], obs_keys, is_init: torch.Tensor
     return TensorDict(data, batch_size=[len(tds)]).to(device, non_blocking=True)
 
 
+def _flag(value: bool) -> torch.Tensor:
+    return torch.tensor([value])
+
+
 class EnvStepper:
     """Steps ``envs`` in lockstep with ``agent``; keeps the agent's state and each env's episode.
 
-    ``collect(n)`` returns ``n`` steps of every env (a ``[n]`` TensorDict for one env,
-    ``[num_envs, n]`` for several) and the episodes that finished, each
+    ``collect(n)`` returns, per env, the entries of its ``n`` steps (a ``[m]`` TensorDict, ``m``
+    = ``n`` plus one reset entry per episode that began) and the episodes that finished, each
     ``{"return": raw return, "return_smoothed": smoother's return, "length": steps}``.
     """
 
@@ -50,7 +63,7 @@ class EnvStepper:
         self.traj = [-1] * n
         self.stream_steps = [0] * n
         self.next_traj = 0
-        self.keep = [*self.obs_keys, "action", IS_INIT, STREAM_KEY, STEP_KEY, TRAJ_KEY,
+        self.keep = ["action", IS_INIT, RESET_KEY, STREAM_KEY, STEP_KEY, TRAJ_KEY, EPISODE_KEY,
                      *[("next", k) for k in self.obs_keys], *[("next", k) for k in NEXT_KEYS]]
 
     def state_dict(self) -> dict:
@@ -63,21 +76,43 @@ class EnvStepper:
         self.stream_steps = [int(x) for x in state["stream_steps"]]
         self.next_traj = int(state["next_traj"])
 
-    def _reset(self, i: int) -> None:
-        self.tds[i] = self.envs[i].reset()
+    def _ids(self, i: int, entry: TensorDictBase, traj: int) -> None:
+        entry.set(STREAM_KEY, torch.tensor(i, dtype=torch.long))
+        entry.set(STEP_KEY, torch.tensor(self.stream_steps[i], dtype=torch.long))
+        entry.set(TRAJ_KEY, torch.tensor(traj, dtype=torch.long))
+        entry.set(EPISODE_KEY, torch.tensor(self.traj[i], dtype=torch.long))
+        self.stream_steps[i] += 1
+
+    def _reset(self, i: int) -> TensorDictBase:
+        """Reset env ``i``; returns its reset entry."""
+        env = self.envs[i]
+        td = self.tds[i] = env.reset()
         self.is_init[i] = True
         self.ep_rewards[i] = []
         self.traj[i] = self.next_traj
         self.next_traj += 1
+        nxt = env.full_done_spec.zero()
+        nxt.update(env.full_reward_spec.zero())
+        for k in ("done", "truncated"):
+            if k in nxt.keys():
+                nxt.set(k, torch.ones_like(nxt.get(k)))
+        for k in self.obs_keys:
+            nxt.set(k, td.get(k))
+        if "reward_source" in env.observation_spec.keys():
+            nxt.set("reward_source", env.observation_spec["reward_source"].zero())
+        entry = TensorDict({"action": env.full_action_spec[env.action_key].zero(), IS_INIT: _flag(False),
+                            RESET_KEY: _flag(True), "next": nxt}, [])
+        self._ids(i, entry, RESET_ID_OFFSET + self.traj[i])
+        return entry.select(*self.keep, strict=False)
 
     @torch.no_grad()
-    def collect(self, n: int, random_policy: bool) -> tuple[TensorDictBase, list[dict]]:
-        steps: list[list[TensorDictBase]] = [[] for _ in self.envs]
+    def collect(self, n: int, random_policy: bool) -> tuple[list[TensorDictBase], list[dict]]:
+        entries: list[list[TensorDictBase]] = [[] for _ in self.envs]
         finished = []
         for _ in range(n):
             for i in range(len(self.envs)):
                 if self.tds[i] is None:
-                    self._reset(i)
+                    entries[i].append(self._reset(i))
             if random_policy:
                 actions = [env.rand_action(td).get("action") for env, td in zip(self.envs, self.tds)]
             else:
@@ -88,12 +123,11 @@ class EnvStepper:
                 td = self.tds[i]
                 td.set("action", actions[i])
                 td.set(IS_INIT, self.is_init[i].reshape(1).clone())
-                td.set(STREAM_KEY, torch.tensor(i, dtype=torch.long))
-                td.set(STEP_KEY, torch.tensor(self.stream_steps[i], dtype=torch.long))
-                td.set(TRAJ_KEY, torch.tensor(self.traj[i], dtype=torch.long))
-                self.stream_steps[i] += 1
+                td.set(RESET_KEY, _flag(False))
                 td = env.step(td)
-                steps[i].append(td.select(*self.keep, strict=False).clone())
+                entry = td.select(*self.keep, strict=False).clone()
+                self._ids(i, entry, self.traj[i])
+                entries[i].append(entry)
                 self.ep_rewards[i].append(float(td.get(("next", "reward")).sum()))
                 self.is_init[i] = False
                 if bool(td.get(("next", "done")).any()):
@@ -103,5 +137,4 @@ class EnvStepper:
                     self.tds[i] = None
                 else:
                     self.tds[i] = step_mdp(td, exclude_action=True)
-        chunks = [torch.stack(s, 0) for s in steps]
-        return (chunks[0] if len(chunks) == 1 else torch.stack(chunks, 0)), finished
+        return [torch.stack(e, 0) for e in entries if e], finished

@@ -41,7 +41,7 @@ from .collect import EnvStepper
 from .config import cfg_get
 from .devices import resolve_device
 from .evaluate import evaluate
-from .replay import make_replay
+from .replay import make_replay, transitions
 from .replay_log import load_run
 from .run_logger import RunLogger
 from .schedules import Every, Ratio
@@ -160,7 +160,9 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
     envs = [wrap(e) for e in raw_envs]
     repeat = int(getattr(raw_envs[0], "action_repeat", 1) or 1)
     smoother = RewardSmoother(**(dict(cfg_get(cfg, "smooth", {}) or {}) or {"kernel": "none"}))
-    capacity = max(min(int(spec.capacity), total + num_envs - 1), spec.length + 1)
+    # entries: steps plus one reset entry per episode (at most 2 per step); the storage is allocated
+    # at full capacity on first write, so it is never made larger than the run can fill
+    capacity = max(min(int(spec.capacity), 2 * (total + num_envs)), spec.length + 2)
     rb, transform = make_replay(spec, capacity, smoother, num_envs, run_dir / "replay_memmap")
     stepper = EnvStepper(envs, agent, spec.obs_keys, smoother)
     evals, ckpts, logs = Every(eval_every), Every(ckpt_every), Every(log_every)
@@ -189,7 +191,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
                        resume_step=counters["agent_steps"] if resumed else None)
     # enough stored steps for one window in some stream (streams advance in lockstep; each holds
     # back at most future_radius steps)
-    min_stored = spec.length + 1 if num_envs == 1 else num_envs * (spec.length + 1 + smoother.future_radius)
+    min_stored = spec.length + 2 if num_envs == 1 else num_envs * (spec.length + 2 + smoother.future_radius)
     t_run, wall0 = time.perf_counter(), float(counters["wall_time"])
     eval_env, final, upd_rows = None, {}, []
     last_save = time.perf_counter()
@@ -234,13 +236,14 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
             while counters["agent_steps"] < total and stop.signal is None:
                 n = min(int(spec.collect_steps), -(-(total - counters["agent_steps"]) // num_envs))
                 random_policy = counters["agent_steps"] < spec.learning_starts
-                chunk, finished = stepper.collect(n, random_policy=random_policy)
-                rb.extend(chunk)
+                chunks, finished = stepper.collect(n, random_policy=random_policy)
+                for chunk in chunks:  # one env's entries each (reset entries make their lengths differ)
+                    rb.extend(chunk)
                 counters["agent_steps"] += n * num_envs
                 step = counters["agent_steps"]
                 if step >= spec.learning_starts and len(rb) >= min_stored:
                     for _ in range(ratio(n * num_envs)):
-                        batch = rb.sample()
+                        batch = transitions(rb.sample(), spec.obs_keys)
                         if device.type == "cuda":
                             batch = batch.pin_memory()
                         upd_rows.append(agent.update(batch.to(device, non_blocking=True)))

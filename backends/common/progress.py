@@ -3,7 +3,7 @@
 A backend never draws progress itself. It reports env steps (and, optionally, metrics)::
 
     from dreamsmooth.backends.common import progress
-    progress.report(env_steps, {"train/return_raw": 12.0})
+    progress.report(agent_steps, {"train/return": 12.0})
 
 :meth:`dreamsmooth.backends.common.run_logger.RunLogger.log` calls :func:`report` for every row
 it logs, so a backend that logs regularly needs no other call. ``benchmarks/run.py`` installs a

@@ -1,21 +1,36 @@
 """The replay buffer every backend trains from: torchrl ``ReplayBuffer`` + ``SliceSampler``, with
-:class:`dreamsmooth.RewardSmoothing` on the write path.
+:class:`dreamsmooth.RewardSmoothing` on the write path, each observation stored once.
 
-Every step is stored in torchrl's layout (root observations ``obs_t`` and ``is_init``, ``action``
-``a_t``, ``("next", obs)``, ``("next", "reward")`` smoothed and ``("next", "reward_raw")`` raw,
-``("next", "done"/"terminated"/"truncated"/"reward_source")``) plus three ids the loop writes:
+Layout (written by :class:`~.collect.EnvStepper`): torchrl's step layout without the root
+observations. A step entry holds ``action`` ``a_t``, ``is_init`` (``obs_t`` is a reset
+observation), ``("next", obs)`` = ``obs_{t+1}``, ``("next", "reward")`` smoothed and
+``("next", "reward_raw")`` raw, ``("next", "done"/"terminated"/"truncated"/"reward_source")``. Each
+episode begins with a *reset entry* (``reset_entry`` True): its ``("next", obs)`` is the reset
+observation, its reward 0, its action zeros (the reference's one reset step per episode). So every
+observation is stored once: an episode of ``T`` steps takes ``T + 1`` entries, where torchrl's
+layout (root and ``next`` in every step) holds ``2 T`` observations; the root observation of an
+entry is the ``("next", obs)`` of the entry before it in its stream. torchrl's own answer
+(``Collector(compact_obs=True)`` + ``NextStateReconstructor``) drops ``("next", obs)`` instead and
+fills every episode's last next observation with NaN, which loses the final observation that the
+last reward and TD-MPC's bootstrap need; so the layout here is our own.
 
-- ``("collector", "traj_ids")``: the episode, unique over the whole run (resumes included);
-- ``"stream_id"``: the env it came from; ``"stream_step"``: that env's step counter.
+Ids, written by the stepper: ``"stream_id"`` (the env), ``"stream_step"`` (that stream's entry
+counter), ``"episode_id"`` (the episode, unique over the run, resumes included) and
+``("collector", "traj_ids")``, the smoothing transform's episode key: the episode id for steps,
+:data:`RESET_ID_OFFSET` + episode id for reset entries, each its own one-step episode with reward 0,
+so the smoothed rewards of every episode are exactly those without it.
 
-Windows (:class:`~.agent.TrainSpec`): ``across_episodes`` agents (DreamerV3) sample ``length``
-consecutive steps of one env's stream, crossing episode ends (``is_init`` marks them), as the
-reference's chunked replay does; the others (TD-MPC) sample inside one episode
-(``traj_key=("collector", "traj_ids")``). All windows have full length (``strict_length``).
-With several envs the streams interleave in storage and torchrl's sampler rebuilds each from the
-ids (``fragmented=True`` with ``step_key``); the single-env path keeps the plain, faster sampler.
-The storage is circular: once full, the oldest steps are overwritten, and torchrl's sampler treats
-the write cursor as a trajectory end, so no window joins the newest step to the oldest.
+Windows (:class:`~.agent.TrainSpec`): ``length + 1`` consecutive entries are sampled and
+:func:`transitions` turns them into ``length`` steps in torchrl's layout (root observations
+rebuilt). ``across_episodes`` agents (DreamerV3) sample one env's stream across episode ends, as
+the reference's chunked replay does (a reset entry inside a window is a step marked ``is_init``
+that carries reward 0 and the reset observation, the reference's reset step); the others (TD-MPC)
+sample inside one episode (``traj_key="episode_id"``: its reset entry and steps), so every window
+is ``length`` real transitions. All windows have full length (``strict_length``). With several envs
+the streams interleave in storage and torchrl's sampler rebuilds each from the ids
+(``fragmented=True`` with ``step_key``); the single-env path keeps the plain, faster sampler. The
+storage is circular: once full, the oldest entries are overwritten, and torchrl's sampler treats
+the write cursor as a trajectory end, so no window joins the newest entry to the oldest.
 """
 
 from __future__ import annotations
@@ -23,6 +38,8 @@ from __future__ import annotations
 import pathlib
 import shutil
 
+import torch
+from tensordict import TensorDictBase
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers import SliceSampler
 
@@ -33,21 +50,25 @@ from .agent import TrainSpec
 TRAJ_KEY = ("collector", "traj_ids")
 STREAM_KEY = "stream_id"
 STEP_KEY = "stream_step"
+EPISODE_KEY = "episode_id"
+RESET_KEY = "reset_entry"
+#: reset entries' smoothing ids: this + the episode id (never an episode id)
+RESET_ID_OFFSET = 2**48
 STORAGES = ("memory", "memmap")
 
 
 def make_replay(spec: TrainSpec, capacity: int, smoother: RewardSmoother, num_envs: int = 1,
                 scratch_dir=None) -> tuple[ReplayBuffer, RewardSmoothing]:
-    """The buffer (``capacity`` steps, sampling ``spec.batch_size`` windows of ``spec.length``,
-    output ``[batch_size, length]``) and its :class:`RewardSmoothing` transform (kept for
+    """The buffer (``capacity`` entries, sampling ``spec.batch_size`` windows of ``spec.length + 1``
+    entries, output ``[batch_size, length + 1]``: :func:`transitions` makes the steps) and its :class:`RewardSmoothing` transform (kept for
     ``flush``/``state_dict``). ``scratch_dir``: where a ``memmap`` storage keeps its files
     (scratch: what a run keeps is in its checkpoint, so the folder is emptied first)."""
     if spec.storage not in STORAGES:
         raise ValueError(f"replay storage must be one of {list(STORAGES)}, got {spec.storage!r}")
     transform = RewardSmoothing(smoother, layout="flat")
-    traj_key = STREAM_KEY if spec.across_episodes else TRAJ_KEY
+    traj_key = STREAM_KEY if spec.across_episodes else EPISODE_KEY
     extra = dict(fragmented=True, step_key=STEP_KEY) if num_envs > 1 else {}
-    sampler = SliceSampler(slice_len=int(spec.length), traj_key=traj_key, strict_length=True,
+    sampler = SliceSampler(slice_len=int(spec.length) + 1, traj_key=traj_key, strict_length=True,
                            output_layout="batch_time", **extra)
     if spec.storage == "memory":
         storage = LazyTensorStorage(int(capacity))
@@ -57,6 +78,26 @@ def make_replay(spec: TrainSpec, capacity: int, smoother: RewardSmoother, num_en
         shutil.rmtree(scratch_dir, ignore_errors=True)
         pathlib.Path(scratch_dir).mkdir(parents=True, exist_ok=True)
         storage = LazyMemmapStorage(int(capacity), scratch_dir=str(scratch_dir), existsok=True)
-    rb = ReplayBuffer(storage=storage, sampler=sampler, batch_size=int(spec.batch_size) * int(spec.length),
+    rb = ReplayBuffer(storage=storage, sampler=sampler, batch_size=int(spec.batch_size) * (int(spec.length) + 1),
                       transform=transform)
     return rb, transform
+
+
+def transitions(window: TensorDictBase, obs_keys) -> TensorDictBase:
+    """``[B, L + 1]`` consecutive entries -> ``[B, L]`` steps in torchrl's layout: entries
+    ``1..L`` with their root observations rebuilt from the entry before (``obs_t`` = the previous
+    entry's ``("next", obs)``). A reset entry's root observation is its own reset observation and
+    it is marked ``is_init``."""
+    out = window[:, 1:]
+    reset = out.get(RESET_KEY).reshape(*out.shape)
+    for k in obs_keys:
+        nxt = window.get(("next", k))
+        mask = reset.reshape(*reset.shape, *([1] * (nxt.ndim - 2)))
+        out.set(k, torch.where(mask, nxt[:, 1:], nxt[:, :-1]))
+    out.set("is_init", out.get("is_init") | reset.reshape(out.get("is_init").shape))
+    return out
+
+
+def stored_steps(data: TensorDictBase) -> TensorDictBase:
+    """The step entries of stored data (reset entries dropped)."""
+    return data[~data.get(RESET_KEY).reshape(data.shape)]
