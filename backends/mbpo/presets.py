@@ -33,6 +33,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from dreamsmooth.backends.common.config import preset_with_overrides
+
 #: DreamSmooth Table 3: env family -> (layer size = SAC width, prediction head size = model width)
 TABLE3 = {"hand": (512, 400), "robodesk": (512, 400), "dmc": (256, 200)}
 DEFAULT_FAMILY = "dmc"
@@ -63,9 +65,6 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
 }
 
-from dreamsmooth.backends.registry import SHARED_ALGO_KEYS as _NON_PARAMS  # noqa: E402
-
-
 def family(env_name: str) -> str:
     name = str(env_name or "").lower()
     for fam in TABLE3:
@@ -76,17 +75,7 @@ def family(env_name: str) -> str:
 
 def resolve(algo_cfg: Any, env_name: str = "") -> dict[str, Any]:
     """Preset values overridden by non-null keys of ``algo_cfg``; Table 3 widths filled in."""
-    items = dict(algo_cfg.items()) if algo_cfg is not None else {}
-    preset = items.get("preset") or "tiny"
-    if preset not in PRESETS:
-        raise ValueError(f"unknown mbpo preset {preset!r}; choose from {sorted(PRESETS)}")
-    p = dict(PRESETS[preset])
-    for k, v in items.items():
-        if k in _NON_PARAMS or v is None:
-            continue
-        if k not in p:
-            raise KeyError(f"unknown mbpo key algo.{k}")
-        p[k] = v
+    preset, p = preset_with_overrides(PRESETS, algo_cfg, "mbpo")
     sac_width, model_width = TABLE3[family(env_name)]
     if p["sac_hidden"] is None:
         p["sac_hidden"] = sac_width

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from dreamsmooth.backends.common.config import preset_with_overrides
+
 _COMMON: dict[str, Any] = dict(
     # architecture
     latent_dim=128, mlp_dim=512, enc_dim=256, num_enc_layers=2, num_channels=64, num_q=5,
@@ -61,22 +63,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
 }
 
-from dreamsmooth.backends.registry import SHARED_ALGO_KEYS as _NON_PARAMS  # noqa: E402
-
-
 def resolve(algo_cfg: Any, pixels: bool, episode_length: int | None) -> dict[str, Any]:
     """Preset values overridden by non-null keys of ``algo_cfg``; derived values filled in."""
-    items = dict(algo_cfg.items()) if algo_cfg is not None else {}
-    preset = items.get("preset") or "tiny"
-    if preset not in PRESETS:
-        raise ValueError(f"unknown tdmpc preset {preset!r}; choose from {sorted(PRESETS)}")
-    p = dict(PRESETS[preset])
-    for k, v in items.items():
-        if k in _NON_PARAMS or v is None:
-            continue
-        if k not in p:
-            raise KeyError(f"unknown tdmpc key algo.{k}")
-        p[k] = v
+    preset, p = preset_with_overrides(PRESETS, algo_cfg, "tdmpc")
     it = p["iterations"]
     if not isinstance(it, int):
         it = dict(it)["pixels" if pixels else "state"]
