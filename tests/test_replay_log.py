@@ -5,6 +5,8 @@ after a save that crashed before its checkpoint was swapped in, and into a large
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -122,14 +124,25 @@ def test_a_checkpoint_writes_only_the_new_steps(tmp_path):
     assert full > 4 * sizes[-1]
 
 
-def test_prune_keeps_only_what_the_buffer_still_holds(tmp_path):
+def test_prune_keeps_only_what_the_kept_checkpoints_still_hold(tmp_path):
+    """After 12 saves (the buffer wrapped 3x) the segments on disk are exactly those listed by the
+    kept checkpoint generations (the newest and the older ones kept for a fallback); each holds
+    steps its generation's buffer still held."""
     capacity = 120
     rb, _, log, _ = _run(tmp_path, capacity, 12)
-    written = rb._writer._write_count
+    gens = checkpoint.generations(tmp_path)
+    assert len(gens) == checkpoint.KEEP
+    listed = set()
+    for g in gens:
+        listing = json.loads((g.path / "buffer_replay" / "log.json").read_text())
+        segs = [tuple(x) for x in listing["segments"]]
+        assert all(end > listing["written"] - capacity for _, end in segs)  # none fully overwritten
+        assert segs[0][0] <= listing["written"] - capacity  # but the oldest held step is kept
+        listed |= set(segs)
     kept = sorted(p.name for p in log.directory.iterdir())
-    firsts_ends = [tuple(int(x) for x in n[4:-3].split("_")) for n in kept]
-    assert all(end > written - capacity for _, end in firsts_ends)  # none fully overwritten
-    assert min(first for first, _ in firsts_ends) <= written - capacity  # but the oldest held step is kept
+    assert {tuple(int(x) for x in n[4:-3].split("_")) for n in kept} == listed
+    written = rb._writer._write_count
+    assert min(end for _, end in listed) > written - capacity - 3 * 37  # nothing older than the kept ones
 
 
 def test_a_save_that_crashed_before_its_swap_is_ignored(tmp_path):

@@ -36,13 +36,14 @@ import torch
 
 from dreamsmooth import RewardSmoother
 
-from . import checkpoint, metrics, progress
+from . import checkpoint, guards, metrics, progress
 from .collect import EnvStepper
 from .config import cfg_get
 from .devices import resolve_device
 from .evaluate import evaluate
 from .replay import make_replay, transitions
 from .replay_log import load_run
+from .run_lock import locked_run_dir
 from .run_logger import RunLogger
 from .schedules import Every, Ratio
 
@@ -131,6 +132,7 @@ def _mean(rows: list[dict]) -> dict[str, float]:
     return {k: float(np.mean(v)) for k, v in acc.items()}
 
 
+@locked_run_dir  # run safety: one process per run dir (run_lock.py)
 def train(cfg, run_dir, build_agent) -> dict[str, float]:
     """Train (or resume, if ``run_dir`` holds a checkpoint) the agent ``build_agent(cfg, env,
     device)`` makes; returns the final metrics (the last evaluation's and the counters)."""
@@ -208,8 +210,10 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
     def save() -> None:
         nonlocal last_save
         counters["wall_time"] = wall()
+        agent_state = agent.state_dict()
+        guards.check_state(agent_state, run_dir=run_dir)  # run safety: no checkpoint holds a NaN/inf
         checkpoint.save(run_dir, {
-            "step": counters["agent_steps"], "capacity": capacity, "agent": agent.state_dict(),
+            "step": counters["agent_steps"], "capacity": capacity, "agent": agent_state,
             "transform": transform.state_dict(), "stepper": stepper.state_dict(),
             "schedules": {"eval": evals.state_dict(), "checkpoint": ckpts.state_dict(),
                           "log": logs.state_dict(), "ratio": ratio.state_dict()},
@@ -231,6 +235,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
         final.update(out)
         t_log = time.perf_counter()  # evaluation time is not training fps
 
+    guard = guards.UpdateGuard(agent, run_dir)  # run safety: stop at the first non-finite update
     try:
         with _StopRequest() as stop:
             while counters["agent_steps"] < total and stop.signal is None:
@@ -246,7 +251,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
                         batch = transitions(rb.sample(), spec.obs_keys)
                         if device.type == "cuda":
                             batch = batch.pin_memory()
-                        upd_rows.append(agent.update(batch.to(device, non_blocking=True)))
+                        upd_rows.append(guard.update(batch.to(device, non_blocking=True), step))
                         counters["updates"] += 1
                 for ep in finished:
                     counters["episodes"] += 1

@@ -16,8 +16,15 @@ the checkpoint itself, so the list is swapped in atomically with the rest of the
 segments back into the buffer (storage slots, write cursor and write count as they were, so a
 resumed run samples from the same storage) and ignores segments the checkpoint does not list
 (written by a save that crashed before its swap). After each successful save the run calls
-:meth:`prune`, which deletes the segments whose steps have all been overwritten in the buffer and
-the unlisted ones.
+:meth:`prune`, which deletes the segments that neither this checkpoint nor any older generation
+the run keeps (:func:`.checkpoint.listed_files`) lists: overwritten steps, and segments of saves
+that crashed before their swap.
+
+Integrity: each segment's size and sha256 are taken when it is written and listed both in
+``log.json`` (``files``) and, through :meth:`manifest_files`, in the checkpoint's manifest, which
+:func:`.checkpoint.load` verifies before trusting the checkpoint. :meth:`loads` checks the listing
+itself (a damaged or inconsistent ``log.json``, a missing, truncated or wrong-length segment) and
+every error names the file.
 
 OUR OWN CODE: torchrl 0.15 has no incremental dump of a buffer (its checkpointers write whole
 storages). Writes go through ``rb._extend`` (torchrl's write path without the write transforms:
@@ -67,6 +74,9 @@ class ReplayLog:
         self.directory = pathlib.Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
         self._segments: list[tuple[int, int]] = []  # (first, end) in write order, as on disk
+        self._files: dict[tuple[int, int], dict] = {}  # segment -> {"size", "sha256"}
+        self._listed: list[tuple[int, int]] = []  # the segments the last dumps() listed
+        self._run_dir: pathlib.Path | None = None  # where the checkpoints listing segments live
         # global write number g sits in storage slot (g - offset) % capacity: 0 unless the buffer
         # was refilled into a different capacity (a run extended to more steps)
         self.offset = 0
@@ -109,31 +119,56 @@ class ReplayLog:
                 torch.save(data, f)
                 f.flush()
                 os.fsync(f.fileno())
+            meta = checkpoint.digest(tmp)
+            # a file of that name can only be a segment of an abandoned branch (a save that crashed
+            # before its swap, or a newer generation found damaged): this one replaces it
             os.replace(tmp, self._path(first, written))
             _fsync_dir(self.directory)
             self._segments.append((first, written))
+            self._files[(first, written)] = meta
         held = len(self.rb)
         needed = [s for s in self._segments if s[1] > written - held]
+        for seg in needed:  # segments listed by a checkpoint written before checksums existed
+            if seg not in self._files:
+                self._files[seg] = checkpoint.digest(self._path(*seg))
         path = pathlib.Path(path)
         path.mkdir(parents=True, exist_ok=True)
         listing = {
             "written": written, "held": held, "capacity": capacity, "offset": self.offset,
             "segments": [list(s) for s in needed],
+            "files": {_segment_name(*s): self._files[s] for s in needed},
         }
-        (path / LIST_FILE).write_text(json.dumps(listing))
+        with open(path / LIST_FILE, "w") as f:
+            f.write(json.dumps(listing))
+            f.flush()
+            os.fsync(f.fileno())
+        self._listed = needed
+        # path is <run_dir>/checkpoint.tmp/buffer_<name>: the checkpoints that list segments
+        self._run_dir = path.resolve().parent.parent
+
+    def manifest_files(self) -> dict[pathlib.Path, dict]:
+        """The segments the last :meth:`dumps` listed, with their size and sha256 (for the
+        checkpoint's manifest)."""
+        return {self._path(*s): self._files[s] for s in self._listed}
 
     def prune(self) -> list[str]:
         """Delete segments whose steps have all been overwritten in the buffer, and files no
-        checkpoint lists (segments of a save that crashed before its swap, half-written ones).
+        checkpoint lists (segments of a save that crashed before its swap, half-written ones),
+        except those an older kept checkpoint generation still lists (:func:`.checkpoint.listed_files`
+        of the run dir the last :meth:`dumps` saved into, else of this directory's parent).
         Only the run that saves calls it, after the checkpoint that made them unnecessary has been
         saved (so a reader loading a live run's buffer never deletes the segment a save is about
         to list). Returns the deleted file names."""
         oldest_held = self.written - len(self.rb)
         gone = [s for s in self._segments if s[1] <= oldest_held]
         self._segments = [s for s in self._segments if s not in gone]
+        kept = checkpoint.listed_files(self._run_dir or self.directory.parent)
         deleted = []
         for s in gone + [s for s in self._on_disk() if s not in self._segments and s not in gone]:
+            if self._path(*s).resolve() in kept:
+                continue
             self._path(*s).unlink(missing_ok=True)
+            self._files.pop(s, None)
             deleted.append(_segment_name(*s))
         for tmp in self.directory.glob("seg_*.pt.tmp"):
             tmp.unlink(missing_ok=True)
@@ -141,26 +176,76 @@ class ReplayLog:
         return deleted
 
     # ------------------------------------------------------------------ load
+    def reset(self) -> None:
+        """Empty the buffer and forget the listing (after a failed :meth:`loads`, so that an older
+        checkpoint can be loaded into it)."""
+        self.rb.empty()
+        self._segments, self._files, self._listed, self.offset = [], {}, [], 0
+
     def loads(self, path) -> None:
         """Refill the (empty) buffer from the segments listed in ``path/log.json``: the steps the
         checkpoint's buffer held, at the storage slots, write cursor and write count they had. Into
         a buffer of a larger capacity (a run extended to more steps) they go to slots 0, 1, ...
-        in write order. Segments not listed are ignored (and left for :meth:`prune`)."""
-        if not (pathlib.Path(path) / LIST_FILE).exists():
+        in write order. Segments not listed are ignored (and left for :meth:`prune`).
+        Raises :class:`~.checkpoint.CheckpointError` naming the file for a damaged or inconsistent
+        ``log.json`` or segment (the buffer is then left empty)."""
+        path = pathlib.Path(path)
+        if not (path / LIST_FILE).exists():
             # a whole-buffer dump of torchrl (checkpoints written before this log existed): load
             # it as it is; the next save writes the buffer's content as the log's first segment
-            if not any(pathlib.Path(path).iterdir()):
-                raise FileNotFoundError(f"{path} holds neither a replay log listing nor a torchrl buffer dump")
+            if not path.is_dir() or not any(path.iterdir()):
+                raise checkpoint.CheckpointError(f"{path} holds neither a replay log listing ({LIST_FILE}) nor a "
+                                                 "torchrl buffer dump")
             self.rb.loads(str(path))
             self._segments = []
             return
-        listing = json.loads((pathlib.Path(path) / LIST_FILE).read_text())
-        written, saved_capacity = int(listing["written"]), int(listing["capacity"])
-        segments = [tuple(int(v) for v in s) for s in listing["segments"]]
         if len(self.rb):
-            raise RuntimeError("ReplayLog.loads needs an empty buffer")
+            raise ValueError("ReplayLog.loads needs an empty buffer")
+        try:
+            self._loads(path)
+        except BaseException:
+            self.reset()
+            raise
+
+    def _listing(self, file: pathlib.Path) -> dict:
+        def bad(why: str) -> checkpoint.CheckpointError:
+            return checkpoint.CheckpointError(
+                f"replay log listing {file} is damaged: {why}; it cannot be trusted to put the stored steps in "
+                "their slots: load an older checkpoint generation, or start over in a new run dir")
+
+        try:
+            listing = json.loads(file.read_text())
+        except (OSError, UnicodeDecodeError, ValueError) as e:
+            raise bad(f"not readable as JSON ({e})") from None
+        if not isinstance(listing, dict):
+            raise bad("not a JSON object")
+        try:
+            out = {k: int(listing[k]) for k in ("written", "held", "capacity")}
+            out["offset"] = int(listing.get("offset", 0))
+            out["segments"] = [(int(a), int(b)) for a, b in listing["segments"]]
+        except (KeyError, TypeError, ValueError) as e:
+            raise bad(f"missing or malformed entry ({type(e).__name__}: {e})") from None
+        files = listing.get("files", {})
+        if not isinstance(files, dict):
+            raise bad("'files' is not an object")
+        written, held, capacity = out["written"], out["held"], out["capacity"]
+        if not (0 <= held <= written and 0 < capacity and held <= capacity and 0 <= out["offset"]):
+            raise bad(f"written={written}, held={held}, capacity={capacity}, offset={out['offset']} are inconsistent")
+        segs = out["segments"]
+        if any(a >= b for a, b in segs) or any(b0 != a1 for (_, b0), (a1, _) in zip(segs, segs[1:])):
+            raise bad(f"its segments {segs} are not consecutive")
+        if held and (not segs or segs[0][0] > written - held or segs[-1][1] != written):
+            raise bad(f"its segments {segs[:1]}..{segs[-1:]} do not cover the held steps "
+                      f"{written - held}..{written - 1}")
+        out["files"] = files
+        return out
+
+    def _loads(self, path: pathlib.Path) -> None:
+        listing = self._listing(path / LIST_FILE)
+        written, saved_capacity = listing["written"], listing["capacity"]
+        segments, files = listing["segments"], listing["files"]
         capacity = self.capacity
-        held = int(listing["held"])
+        held = listing["held"]
         if held > capacity:
             raise ValueError(
                 f"the checkpoint's buffer held {held} steps; a buffer of capacity {capacity} cannot "
@@ -169,26 +254,49 @@ class ReplayLog:
         # files not listed (from a save that did not complete) are left for prune(): this may be a
         # reader of a live run, whose next checkpoint is about to list them
         start = written - held
-        self.offset = int(listing.get("offset", 0)) if capacity == saved_capacity else start
+        self.offset = listing["offset"] if capacity == saved_capacity else start
         expected = start
         writer = self.rb._writer
         writer._cursor = (start - self.offset) % capacity
         writer._write_count = start
+        known = {}
         for first, end in segments:
+            file = self._path(first, end)
+            meta = files.get(file.name)
+            if isinstance(meta, dict) and isinstance(meta.get("size"), int) and isinstance(meta.get("sha256"), str):
+                known[(first, end)] = {"size": meta["size"], "sha256": meta["sha256"]}
             if end <= start:
                 continue
-            if first > expected:
-                raise RuntimeError(f"replay log in {self.directory} misses steps {expected}..{first - 1}")
-            file = self._path(first, end)
-            if not file.exists():
-                raise FileNotFoundError(f"replay log segment {file} listed by the checkpoint is missing")
-            data = torch.load(file, weights_only=False)
+            what = f"replay log segment {file} (listed by {path / LIST_FILE})"
+            try:
+                size = file.stat().st_size
+            except FileNotFoundError:
+                raise checkpoint.CheckpointError(
+                    f"{what} is missing: steps {first}..{end - 1} of the replay are lost; restore the file, "
+                    "load an older checkpoint generation, or start over in a new run dir") from None
+            if (first, end) in known and size != known[(first, end)]["size"]:
+                raise checkpoint.CheckpointError(
+                    f"{what} has {size} bytes, not {known[(first, end)]['size']}: it is truncated or was "
+                    "overwritten; restore the file, or start over in a new run dir")
+            try:
+                data = torch.load(file, weights_only=False)
+            except Exception as e:  # noqa: BLE001 - torch names neither the file nor the cause
+                raise checkpoint.CheckpointError(
+                    f"{what} cannot be loaded ({type(e).__name__}: {e}): it is truncated or corrupted; restore "
+                    "the file, or start over in a new run dir") from e
+            if getattr(data, "batch_size", None) is None or len(data) != end - first:
+                raise checkpoint.CheckpointError(
+                    f"{what} holds {len(data) if hasattr(data, '__len__') else '?'} steps, its name says "
+                    f"{end - first}: it was overwritten by another run; start over in a new run dir")
             lo = max(first, expected) - first
             self.rb._extend(data[lo:])
             expected = end
         if expected != written:
-            raise RuntimeError(f"replay log in {self.directory} ends at step {expected}, the checkpoint at {written}")
+            raise checkpoint.CheckpointError(
+                f"replay log {path / LIST_FILE} ends at step {expected}, the checkpoint at {written}")
         self._segments = segments
+        self._files = known
+        self._listed = [s for s in segments if s[1] > start]
 
 
 def load_run(run_dir, rb, map_location="cpu") -> tuple[dict | None, ReplayLog]:

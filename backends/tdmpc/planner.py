@@ -4,7 +4,8 @@ Checked against nicklashansen/tdmpc2 ``TDMPC2._plan``/``_estimate_value``: torch
 ``_plan_single`` follows the reference step for step (policy-prior trajectories rolled with the
 *sampled* prior action, warm start from the previous mean shifted by one step, sampled actions
 clamped to [-1, 1], value = sum of discounted decoded rewards ``r(z_t, a_t)`` plus the discounted
-average of two random Q-functions at the terminal latent with a prior action, ``nan_to_num(0)``,
+average of two random Q-functions at the terminal latent with a prior action, ``nan_to_num(0)``
+(here an error, see below),
 top-k elites, ``exp(temperature * (v - max v))`` weights, weighted mean and std clamped to
 [min_std, max_std], a Gumbel-max draw of one elite sequence from the final scores, and exploration
 noise ``std[0] * N(0, 1)`` on its first action when not evaluating). ``+2`` iterations for
@@ -24,6 +25,11 @@ Deviations, all tested in ``tests/test_tdmpc_planner.py``:
 * Pixels: torchrl flattens the observation as a vector (``reshape(-1, obs.shape[-1])``), which
   breaks for images; we read ``"pixels"`` and flatten each image to the encoder's
   ``"pixels_flat"`` input (see :mod:`.model`).
+* NaN values: the reference replaces them by 0 (``nan_to_num(0)``), so a diverged model plans on
+  zeros without a word; :meth:`BatchedTdMpc2Planner.plan` raises :class:`PlannerNaNError` instead,
+  naming how many candidates were NaN and whether the latent already was (one device sync per
+  plan). ``+-inf`` become the largest finite values of their sign, which the elite refit handles
+  (an ``exp`` of ``-inf`` is a weight of 0). Tested in ``tests/test_run_safety.py``.
 * Planner statistics of the last call (elite value, std, score of the chosen sequence) are kept
   in :attr:`last_stats` for logging.
 """
@@ -62,6 +68,28 @@ def refit_elites(value: torch.Tensor, actions: torch.Tensor, num_elites: int, te
     std = ((w * (elite_actions - mean.unsqueeze(2)) ** 2).sum(2) / denom).sqrt()
     return (mean.transpose(0, 1), std.transpose(0, 1).clamp(min_std, max_std), score,
             elite_actions, elite_value)
+
+
+class PlannerNaNError(FloatingPointError):
+    """The planner's value estimate is NaN: the world model or Q-functions output NaN."""
+
+
+def finite_values(value: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``value`` with ``+-inf`` clamped to the largest finite values of their sign (and NaN to 0,
+    for the rest of this plan only) and the number of NaN entries (a tensor: no device sync here;
+    :meth:`BatchedTdMpc2Planner.plan` raises :class:`PlannerNaNError` once it is read)."""
+    big = torch.finfo(value.dtype).max
+    return value.nan_to_num(nan=0.0, posinf=big, neginf=-big), torch.isnan(value).sum()
+
+
+def nan_error(n: int, total: int, latent: torch.Tensor) -> PlannerNaNError:
+    where = ("the latent of the observation is already non-finite (a non-finite observation, or "
+             "non-finite encoder weights)" if not bool(torch.isfinite(latent).all())
+             else "the latent is finite, so the dynamics, reward head or Q-functions output NaN")
+    return PlannerNaNError(
+        f"TD-MPC2 planner: the value estimate of {n} of {total} candidate action sequences is NaN; {where}. "
+        "The weights have most likely diverged (a learning rate too high): lower it and start again from a "
+        "checkpoint written before the divergence (the reference's nan_to_num(0) would have planned on zeros).")
 
 
 class BatchedTdMpc2Planner(TdMpc2Planner):
@@ -157,14 +185,18 @@ class BatchedTdMpc2Planner(TdMpc2Planner):
             actions[-1, :, :P] = self._policy_action(z)
         candidates = latent.unsqueeze(1).expand(B, N, latent.shape[-1])
         arange_b = torch.arange(B, device=dev)
+        nans = None
         for _ in range(self.iterations):
             noise = torch.randn(H, B, N - P, A, device=dev, dtype=dt)
             m, s = mean.transpose(0, 1).unsqueeze(2), std.transpose(0, 1).unsqueeze(2)
             actions[:, :, P:] = (m + s * noise).clamp(-1, 1)
-            value = self._estimate_value(candidates, actions).nan_to_num(0).squeeze(-1)  # [B, N]
+            value, nan = finite_values(self._estimate_value(candidates, actions).squeeze(-1))  # [B, N]
+            nans = nan if nans is None else nans + nan
             mean, std, p, elite_actions, elite_value = refit_elites(
                 value, actions, K, self.temperature, self.min_std, self.max_std)
 
+        if nans is not None and int(nans):  # one sync per plan
+            raise nan_error(int(nans), self.iterations * value.numel(), latent)
         gumbel = -torch.empty_like(p).exponential_().log()
         choice = (p.log() + gumbel).argmax(-1)  # [B]
         action = elite_actions[0, arange_b, choice]  # [B, A]
