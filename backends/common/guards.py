@@ -126,11 +126,12 @@ def _checkpoint_note(run_dir) -> str:
     if step is None:
         return f" Nothing was saved in {run_dir}."
     return (f" The run stopped without saving: {run_dir}'s newest checkpoint (agent step {step}) "
-            "still holds the last finite state, and running the same command again resumes from it.")
+            "still holds the last finite state.")
 
 
-_ADVICE = (" A learning rate too high (or a non-finite observation/reward) usually causes this: lower "
-           "the learning rates or check the env, then resume or use a new run dir.")
+_ADVICE = (" A learning rate too high (or a non-finite observation/reward) usually causes this: lower the "
+           "learning rates (in a new run dir: a resumed run takes them from the checkpoint's optimiser "
+           "state) or check the env.")
 
 
 def find_modules(obj, depth: int = 4) -> list[tuple[str, torch.nn.Module]]:
