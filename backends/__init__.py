@@ -33,5 +33,9 @@ What a run directory holds: ``metrics.csv`` (:class:`~dreamsmooth.backends.commo
 ``step`` = agent steps; the names in :mod:`dreamsmooth.backends.common.metrics`, the same for every
 backend, with ``env_steps`` = environment frames = agent steps x action repeat), ``curves/*.npz``
 (reward curves of the evaluation episodes: raw, smoothed, predicted, reward source), and
-``checkpoint/`` + ``replay_log/`` (atomic checkpoints; the replay goes in incrementally).
+``checkpoint/`` (+ ``checkpoint.gen<N>/``, the older generations kept) and ``replay_log/`` (atomic,
+verified checkpoints, :mod:`~dreamsmooth.backends.common.checkpoint`; the replay goes in
+incrementally), and ``.lock`` (:mod:`~dreamsmooth.backends.common.run_lock`: one process per run
+dir). The loop stops at the first non-finite update and never checkpoints a non-finite tensor
+(:mod:`~dreamsmooth.backends.common.guards`).
 """

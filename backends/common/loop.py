@@ -286,7 +286,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
         if counters["updates"] == 0:
             warnings.warn(f"the run ended after {counters['agent_steps']} agent steps without a single update "
                           f"(learning starts at {spec.learning_starts} agent steps and needs {min_stored} stored "
-                          "steps): it trained nothing; raise steps=", stacklevel=2)
+                          "steps): it trained nothing; raise steps=", stacklevel=3)
     finally:
         logger.close()
         for env in [*envs, *([eval_env] if eval_env is not None else [])]:
