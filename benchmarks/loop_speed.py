@@ -9,7 +9,7 @@ dmc-cartpole-balance_sparse, shortened to ``--tdmpc-steps``: 1000 random seed st
 pre-training burst, then 0.25 updates per step) and ``dreamer-tiny`` (DreamerV3 tiny on
 dmc-cartpole-balance, ``--dreamer-steps``: 500 prefill steps, then 0.25 updates per step). Each run
 evaluates once (one episode) and checkpoints once, at its end. Runs alternate between the two trees
-(``old, new, old, new, ...``) in fresh processes with one torch thread, so both see the same load;
+(``old, new, new, old, ...``) in fresh processes with one torch thread, so both see the same load;
 the table gives the median agent steps per second over the repeats and the ratio new / old.
 
 The old tree is checked out with ``git worktree`` into a scratch folder and imported through a
@@ -106,9 +106,11 @@ def main() -> None:
         for name in args.cases.split(","):
             cfg = configs[name]
             times = {"old": [], "new": []}
-            for _ in range(args.repeats):
-                times["old"].append(run_once(cfg, old_path, scratch / f"{name}_old"))
-                times["new"].append(run_once(cfg, None, scratch / f"{name}_new"))
+            for r in range(args.repeats):
+                # old, new, new, old, ...: a load that rises or falls during the benchmark favours neither
+                for which in (("old", "new") if r % 2 == 0 else ("new", "old")):
+                    path = old_path if which == "old" else None
+                    times[which].append(run_once(cfg, path, scratch / f"{name}_{which}"))
             old, new = (cfg["steps"] / statistics.median(times[k]) for k in ("old", "new"))
             print(f"| {name} | {cfg['steps']} | {old:.1f} | {new:.1f} | {new / old:.2f} |", flush=True)
             print(f"  seconds old {['%.1f' % t for t in times['old']]}, new {['%.1f' % t for t in times['new']]}")

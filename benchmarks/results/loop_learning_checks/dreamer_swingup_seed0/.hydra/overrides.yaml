@@ -1,0 +1,11 @@
+- algo=dreamer
+- env=dmc-cartpole-swingup
+- smooth=none
+- seed=0
+- steps=12000
+- eval_every=2000
+- eval_episodes=5
+- checkpoint_every=4000
+- threads=1
+- progress=false
+- logger=csv

@@ -1,0 +1,12 @@
+- algo=tdmpc
+- env=dmc-cartpole-swingup
+- smooth=none
+- seed=0
+- steps=10000
+- eval_every=5000
+- eval_episodes=2
+- checkpoint_every=10000
+- threads=1
+- progress=false
+- plot=false
+- logger=csv
