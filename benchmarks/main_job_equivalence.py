@@ -51,7 +51,7 @@ def main() -> None:
         original, called = collect.EnvStepper._reset, []
 
         def reset_then_plan_once(self, i):
-            original(self, i)
+            entry = original(self, i)
             if not called:  # what torchrl's Collector did at construction, outside any exploration context
                 called.append(True)
                 agent, td = self.agent, self.tds[i]
@@ -59,6 +59,7 @@ def main() -> None:
                 x.set(agent.planner.prev_mean_key, torch.zeros(agent.planner.horizon, agent.action_dim))
                 agent.planner(x.unsqueeze(0))
                 agent.planner.pop_stats()
+            return entry
 
         collect.EnvStepper._reset = reset_then_plan_once
     run.seed_everything(int(cfg.seed))

@@ -1,0 +1,11 @@
+- algo=mbpo
+- env=dmc-cartpole-balance
+- smooth=none
+- seed=0
+- steps=20000
+- eval_every=2000
+- eval_episodes=2
+- checkpoint_every=4000
+- threads=1
+- progress=false
+- logger=csv
