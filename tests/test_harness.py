@@ -257,7 +257,9 @@ TINY = ["steps=300", "eval_every=150", "checkpoint_every=150", "eval_episodes=1"
 def _e2e_cases():
     cases = []
     for algo in BACKENDS:
-        for env in (VECTOR_ENV, PIXEL_ENV):
+        accepts = OmegaConf.load(CONF / "algo" / f"{algo}.yaml").get("observations") or ["observation", "pixels"]
+        envs = [VECTOR_ENV] + ([PIXEL_ENV] if "pixels" in accepts else [])  # e.g. MBPO: state only
+        for env in envs:
             for smooth in ("none", "gaussian", "ema"):
                 fast = env == VECTOR_ENV and smooth == "gaussian"
                 cases.append(pytest.param(algo, env, smooth, id=f"{algo}-{env}-{smooth}",
