@@ -55,7 +55,7 @@ def main() -> None:
             if not called:  # what torchrl's Collector did at construction, outside any exploration context
                 called.append(True)
                 agent, td = self.agent, self.tds[i]
-                x = TensorDict({agent.obs_key: td.get(agent.obs_key), "is_init": td.get("is_init")}, [])
+                x = TensorDict({agent.obs_key: td.get(agent.obs_key), "is_init": torch.ones(1, dtype=torch.bool)}, [])
                 x.set(agent.planner.prev_mean_key, torch.zeros(agent.planner.horizon, agent.action_dim))
                 agent.planner(x.unsqueeze(0))
                 agent.planner.pop_stats()

@@ -155,10 +155,9 @@ def resolve_device(value: str) -> str:
     from dreamsmooth.backends.common.devices import resolve_device as _resolve
 
     try:
-        _resolve(value)
+        return str(_resolve(value))
     except ValueError as e:
         raise ConfigError(str(e)) from e
-    return "cuda" if value == "auto" and torch.cuda.is_available() else ("cpu" if value == "auto" else str(value))
 
 
 def observation_keys(env_cfg: DictConfig, known: list[str]) -> list[str]:

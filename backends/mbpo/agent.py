@@ -34,12 +34,11 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
-from torchrl.envs import TransformedEnv
-from torchrl.envs.transforms import ActionScaling, DoubleToFloat
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate
 
+from dreamsmooth.backends.common.actions import needs_unit_scaling, unit_action_env
 from dreamsmooth.backends.common.agent import TrainSpec
 from dreamsmooth.backends.common.config import cfg_get
 from dreamsmooth.backends.common.replay import STEP_KEY, STREAM_KEY
@@ -64,13 +63,7 @@ def check_env(env) -> tuple[int, int, bool]:
     if len(shape) != 1:
         raise ValueError(f"MBPO needs a flat {OBS_KEY!r} vector, got shape {shape}")
     spec = env.full_action_spec[env.action_key]
-    low, high = getattr(spec, "low", None), getattr(spec, "high", None)
-    if low is None or spec.dtype == torch.bool or not spec.dtype.is_floating_point:
-        raise ValueError(f"MBPO needs bounded continuous actions, got {type(spec).__name__} ({spec.dtype})")
-    if not torch.isfinite(low).all() or not torch.isfinite(high).all():
-        raise ValueError("MBPO needs bounded continuous actions (finite low/high)")
-    scale = not (torch.allclose(low, -torch.ones_like(low)) and torch.allclose(high, torch.ones_like(high)))
-    return int(shape[0]), int(spec.shape[-1]), scale
+    return int(shape[0]), int(spec.shape[-1]), needs_unit_scaling(spec, "MBPO")
 
 
 class Mbpo:
@@ -126,11 +119,7 @@ class Mbpo:
     # ------------------------------------------------------------------ acting
     def wrap_env(self, env):
         """Actions scaled to the actor's [-1, 1] where the env's bounds differ; float32 observations."""
-        env = TransformedEnv(env) if not isinstance(env, TransformedEnv) else env
-        if self.scale_actions:
-            env.append_transform(ActionScaling())
-        env.append_transform(DoubleToFloat())
-        return env
+        return unit_action_env(env, self.scale_actions)
 
     def initial_state(self, batch: int):
         return None  # SAC is not recurrent

@@ -13,11 +13,10 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.envs import TransformedEnv
-from torchrl.envs.transforms import ActionScaling, Compose, DoubleToFloat, InitTracker
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules.models.tdmpc2 import symlog_two_hot_decode
 
+from dreamsmooth.backends.common.actions import needs_unit_scaling, unit_action_env
 from dreamsmooth.backends.common.agent import TrainSpec
 from dreamsmooth.backends.common.config import cfg_get
 
@@ -39,13 +38,6 @@ def prepare_sample(sample: TensorDictBase, pixels: bool) -> TensorDictBase:
         r = sample.get(("next", "reward"))
         sample.set(("next", "terminated"), torch.zeros(r.shape, dtype=torch.bool, device=r.device))
     return sample
-
-
-def _needs_scaling(spec) -> bool:
-    low, high = getattr(spec, "low", None), getattr(spec, "high", None)
-    if low is None or not torch.isfinite(low).all() or not torch.isfinite(high).all():
-        raise ValueError("TD-MPC needs bounded continuous actions (a Bounded action spec)")
-    return not (torch.allclose(low, -torch.ones_like(low)) and torch.allclose(high, torch.ones_like(high)))
 
 
 class TdMpc2:
@@ -86,11 +78,7 @@ class TdMpc2:
     # ------------------------------------------------------------------ acting
     def wrap_env(self, env):
         """Actions scaled to the planner's [-1, 1] where the env's bounds differ, float32 observations."""
-        env = TransformedEnv(env) if not isinstance(env, TransformedEnv) else env
-        if self.scale_actions:
-            env.append_transform(ActionScaling())
-        env.append_transform(Compose(DoubleToFloat(), InitTracker()))
-        return env
+        return unit_action_env(env, self.scale_actions)
 
     def initial_state(self, batch: int):
         return None  # no warm start: the planner starts from a zero mean
@@ -149,4 +137,4 @@ def build_agent(cfg, env, device) -> TdMpc2:
                         episode_length(env, str(cfg_get(env_cfg, "name", "")), dict(cfg_get(env_cfg, "options", {}) or {})))
     spec = env.full_action_spec[env.action_key]
     return TdMpc2(p, pixels=pixels, obs_dim=obs_dim, action_dim=int(spec.shape[-1]),
-                  scale_actions=_needs_scaling(spec), device=device)
+                  scale_actions=needs_unit_scaling(spec, "TD-MPC"), device=device)

@@ -48,7 +48,6 @@ _COMMON: dict[str, Any] = dict(
     # the paper preset turns this off so that Hand plans with exactly Table 2's 12 / 6.
     large_action_extra_iterations=True,
     num_envs=1,
-    eval_max_steps=10_000,
 )
 
 PRESETS: dict[str, dict[str, Any]] = {

@@ -28,4 +28,3 @@ buffer_size: null
 discount: null          # null: the reference heuristic from the episode length
 episodic: null          # termination head (reference `episodic`)
 num_envs: null
-eval_max_steps: null
