@@ -27,6 +27,9 @@ imag_horizon: null
 horizon: null           # 1 / (1 - discount): 333 -> 0.997
 return_lambda: null
 actent: null
+actor_grad_cont: null    # backprop (2023: dynamics gradient) or reinforce (the later reference's choice)
+actor_minstd: null
+actor_maxstd: null
 slow_critic_fraction: null
 # optimisation and data
 optimizer: null         # adam (2023) or dreamerv3 (torchrl DreamerV3Optimizer)
