@@ -47,7 +47,7 @@ RUN_KEYS = ("seed", "steps", "eval_every", "eval_episodes", "checkpoint_every", 
 #: Optional top-level keys the training loop reads (dreamsmooth.backends.common.loop).
 LOOP_KEYS = ("log_every", "checkpoint_minutes", "video")
 #: Config subtrees that define what a run computes; a run dir is resumed only if they match.
-IDENTITY_KEYS = ("algo", "env", "smooth", "seed")
+IDENTITY_KEYS = ("algo", "env", "smooth", "seed", "replay")
 #: Observation keys an env may provide (dreamsmooth.envs observation_spec).
 OBSERVATION_KEYS = ("observation", "pixels")
 
@@ -310,8 +310,10 @@ def prepare_run_dir(cfg: DictConfig, run_dir: pathlib.Path) -> bool:
     resumed = path.exists()
     if resumed:
         old = OmegaConf.load(path)
-        new_flat = {k: v for key in IDENTITY_KEYS for k, v in _flat(cfg[key], f"{key}.").items()}
-        old_flat = {k: v for key in IDENTITY_KEYS if key in old for k, v in _flat(old[key], f"{key}.").items()}
+        # a subtree the old run did not record (``replay`` before it existed) is not compared
+        keys = [key for key in IDENTITY_KEYS if key in old or key != "replay"]
+        new_flat = {k: v for key in keys if key in cfg for k, v in _flat(cfg[key], f"{key}.").items()}
+        old_flat = {k: v for key in keys if key in old for k, v in _flat(old[key], f"{key}.").items()}
         diff = sorted(k for k in set(new_flat) | set(old_flat) if new_flat.get(k) != old_flat.get(k))
         if diff:
             details = "; ".join(f"{k}: {old_flat.get(k)!r} -> {new_flat.get(k)!r}" for k in diff)

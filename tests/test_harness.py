@@ -241,6 +241,9 @@ def test_run_dir_holding_another_run_is_refused(tmp_path):
     assert run_mod.prepare_run_dir(make_cfg(f"algo={ANY_BACKEND}", "seed=1", "steps=77"), tmp_path)
     with pytest.raises(run_mod.ConfigError, match=r"seed: 1 -> 2; smooth\.sigma: 3\.0 -> 5\b"):
         run_mod.prepare_run_dir(make_cfg(f"algo={ANY_BACKEND}", "seed=2", "smooth.sigma=5"), tmp_path)
+    # the replay options change what is sampled, so they are part of a run's identity too
+    with pytest.raises(run_mod.ConfigError, match=r"replay\.oversample_sparse: 0\.0 -> 0\.5"):
+        run_mod.prepare_run_dir(make_cfg(f"algo={ANY_BACKEND}", "seed=1", "replay.oversample_sparse=0.5"), tmp_path)
 
 
 @needs_backend
