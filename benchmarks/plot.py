@@ -70,6 +70,9 @@ KERNEL_LABELS = {
     "custom": "Custom",
 }
 from dreamsmooth.backends.common.metrics import ENV_STEPS, EVAL_RETURN as RETURN, EVAL_SCORE as SCORE  # noqa: E402
+from dreamsmooth.backends.common.metrics import rate_key  # noqa: E402
+
+RATE_ALL = rate_key("all")
 
 
 # ---------------------------------------------------------------------------- loading
@@ -531,10 +534,22 @@ def prediction_rates_figure(data: dict[str, dict[str, list[dict[int, tuple[float
     return fig
 
 
+def _last(run: Run, key: str) -> float | None:
+    """The last logged value of ``key`` in ``run`` (None if it never was)."""
+    if key not in run.metrics:
+        return None
+    values = run.metrics[key].dropna()
+    return float(values.iloc[-1]) if len(values) else None
+
+
 def final_scores_table(runs: list[Run]) -> str:
-    """Markdown table: final score per env and method, median and [min, max] over seeds."""
-    lines = ["| env | method | final score (median) | range over seeds | seeds | agent steps |",
-             "|---|---|---|---|---|---|"]
+    """Markdown table: final score per env and method, median and [min, max] over seeds, and the
+    sparse-reward prediction rate (``eval/rate/all``: events predicted at their step above half the
+    training target) of each run's last evaluation, median [min, max] over seeds ("n/a" where the
+    runs log none: dense envs, or no event in the evaluation episodes)."""
+    lines = ["| env | method | final score (median) | range over seeds | seeds | agent steps "
+             "| sparse-reward prediction rate at the last eval: median [min, max] |",
+             "|---|---|---|---|---|---|---|"]
     for env, env_runs in _by_env(runs).items():
         key = score_key(env_runs)
         for method, mruns in _methods(env_runs).items():
@@ -544,13 +559,15 @@ def final_scores_table(runs: list[Run]) -> str:
                 if len(s):
                     finals.append(float(s[key].iloc[-1]))
                     steps.append(int(s["step"].iloc[-1]))
+            rates = [v for v in (_last(r, RATE_ALL) for r in mruns) if v is not None]
+            rate = f"{np.median(rates):.2f} [{min(rates):.2f}, {max(rates):.2f}]" if rates else "n/a"
             if not finals:
-                lines.append(f"| {env} | {method} | n/a | | {len(mruns)} | |")
+                lines.append(f"| {env} | {method} | n/a | | {len(mruns)} | | {rate} |")
                 continue
             what = "score" if key == SCORE and _is_task_score(mruns) else "return"
             lines.append(f"| {env} | {method} | {np.median(finals):.4g} ({what}) | "
                          f"[{min(finals):.4g}, {max(finals):.4g}] | {len(finals)} | "
-                         f"{min(steps)}" + (f"-{max(steps)}" if max(steps) != min(steps) else "") + " |")
+                         f"{min(steps)}" + (f"-{max(steps)}" if max(steps) != min(steps) else "") + f" | {rate} |")
     return "\n".join(lines) + "\n"
 
 

@@ -412,6 +412,24 @@ def _set_preset(run_dir, preset):
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
 
 
+def test_final_scores_table_gives_the_last_evaluations_prediction_rate(tmp_path):
+    from dreamsmooth.backends.common.run_logger import RunLogger
+
+    # three seeds whose last evaluation predicted 20%, 90% and 50% of the events (an earlier
+    # evaluation had other rates; a later training row logs none), and one method that logs no rates
+    for seed, (early, last) in enumerate(((0.7, 0.2), (0.1, 0.9), (0.0, 0.5))):
+        write_chain_run(tmp_path / "runs" / f"g{seed}", "dreamer", "gaussian", seed)
+        log = RunLogger(tmp_path / "runs" / f"g{seed}", backends="csv")
+        log.log(200, {metrics.EVAL_RETURN: 1.0, metrics.rate_key("all"): early})
+        log.log(240, {metrics.EVAL_RETURN: 2.0, metrics.rate_key("all"): last})
+        log.log(260, {metrics.TRAIN_RETURN: 3.0})
+        log.close()
+    write_chain_run(tmp_path / "runs" / "n0", "dreamer", "none", 0)
+    table = plot_mod.final_scores_table(plot_mod.find_runs(tmp_path / "runs"))
+    rows = {ln.split("|")[2].strip(): ln.split("|")[7].strip() for ln in table.splitlines()[2:]}
+    assert rows == {"DreamSmooth-Gaussian": "0.50 [0.20, 0.90]", "DreamerV3": "n/a"}
+
+
 def test_plot_groups_by_every_differing_key_except_the_seed(tmp_path):
     root = tmp_path / "runs"
     # two seed-0 runs that differ in the preset: two lines of n=1, not "2 seeds"
