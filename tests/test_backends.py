@@ -385,3 +385,45 @@ def test_several_envs_then_a_longer_budget_extends_the_run(tmp_path, algo):
     cfg.algo.num_envs, cfg.steps = 2, 400
     with pytest.raises(ValueError, match="num_envs"):
         registry.train_fn(algo)(cfg, tmp_path)
+
+
+def test_prioritized_replay_priorities_survive_a_resume(tmp_path, monkeypatch):
+    """TD-MPC's PER: the checkpoint holds the priorities the updates wrote, and a resumed run samples
+    from them, not from the max priority that refilling the storage gives every slot."""
+    from dreamsmooth.backends.common import loop
+
+    build = lambda cfg, env, device: registry.build_agent(cfg.algo.name, cfg, env, device)  # noqa: E731
+    loop.train(make_cfg("tdmpc", steps=300, checkpoint_every=300), tmp_path, build)
+    saved = checkpoint.load(tmp_path)["sampler"]
+    assert saved is not None
+    n = 300  # stored slots (reset entries included) are more; the first 300 are written by then
+    leaves = np.array([saved["_sum_tree"][i] for i in range(n)])
+    assert len(np.unique(leaves.round(9))) > 10, "the updates wrote no priorities"
+
+    restored = {}
+    original = loop.load_sampler_state
+
+    def spy(rb, state):
+        restored["before"] = np.array([rb.sampler._sum_tree[i] for i in range(n)])
+        original(rb, state)
+        restored["after"] = np.array([rb.sampler._sum_tree[i] for i in range(n)])
+        restored["min"] = np.array([rb.sampler._min_tree[i] for i in range(n)])
+
+    monkeypatch.setattr(loop, "load_sampler_state", spy)
+    loop.train(make_cfg("tdmpc", steps=320, checkpoint_every=300), tmp_path, build)
+    assert len(np.unique(restored["before"])) == 1  # the refill alone: one (max) priority everywhere
+    np.testing.assert_array_equal(restored["after"], leaves)
+    np.testing.assert_array_equal(restored["min"], np.array([saved["_min_tree"][i] for i in range(n)]))
+
+
+def test_a_prioritized_checkpoint_refuses_a_uniform_replay():
+    from dreamsmooth.backends.common.agent import TrainSpec
+    from dreamsmooth.backends.common.replay import load_sampler_state, sampler_state
+
+    spec = TrainSpec(capacity=100, batch_size=2, length=3, across_episodes=True, obs_keys=("observation",),
+                     learning_starts=0, update_ratio=1.0)
+    rb, _ = make_replay(spec, 100, RewardSmoother("none"))
+    assert sampler_state(rb) is None
+    load_sampler_state(rb, None)  # nothing saved: nothing to do
+    with pytest.raises(ValueError, match="not prioritized"):
+        load_sampler_state(rb, {"_sum_tree": None})

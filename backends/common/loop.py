@@ -43,7 +43,7 @@ from .collect import EnvStepper
 from .config import cfg_get
 from .devices import resolve_device
 from .evaluate import evaluate
-from .replay import make_replay, sample_windows, transitions, write_priorities
+from .replay import load_sampler_state, make_replay, sample_windows, sampler_state, transitions, write_priorities
 from .replay_log import load_run
 from .run_lock import locked_run_dir
 from .run_logger import RunLogger
@@ -195,6 +195,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
             obj.load_state_dict(state["schedules"][key])
         counters = dict(state["counters"])
         checkpoint.restore_rng(state["rng"])
+        load_sampler_state(rb, state.get("sampler"))  # PER priorities (checkpoints before they were saved: none)
         transform.flush(rb)  # the cut episode: its pending steps are written (as truncated)
         for i, env in enumerate(envs):  # new episodes, not the first ones again
             env.set_seed(seed + i + 1 + counters["agent_steps"])
@@ -235,7 +236,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
             "transform": transform.state_dict(), "stepper": stepper.state_dict(),
             "schedules": {"eval": evals.state_dict(), "checkpoint": ckpts.state_dict(),
                           "log": logs.state_dict(), "ratio": ratio.state_dict()},
-            "counters": dict(counters), "rng": checkpoint.rng_state(),
+            "counters": dict(counters), "rng": checkpoint.rng_state(), "sampler": sampler_state(rb),
             "smoother": smoother_settings(smoother)}, buffers={"replay": replay_log})
         replay_log.prune()
         last_save = time.perf_counter()

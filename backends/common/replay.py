@@ -106,6 +106,25 @@ def _prioritized_sampler(spec: TrainSpec, capacity: int, traj_key, num_envs: int
                                    strict_length=True)
 
 
+def sampler_state(rb: ReplayBuffer) -> dict | None:
+    """The prioritized sampler's state for a checkpoint (torchrl's ``PrioritizedSampler.state_dict``:
+    the sum and min priority trees over storage slots and the running max priority), or ``None``
+    for any other sampler (uniform windows carry no state)."""
+    sampler = rb.sampler
+    return sampler.state_dict() if isinstance(sampler, PrioritizedSliceSampler) else None
+
+
+def load_sampler_state(rb: ReplayBuffer, state: dict | None) -> None:
+    """Put :func:`sampler_state`'s output back, after the storage was refilled (the refill gives
+    every slot the max priority; this restores the priorities the run had written). ``None``: no-op."""
+    if state is None:
+        return
+    if not isinstance(rb.sampler, PrioritizedSliceSampler):
+        raise ValueError("the checkpoint holds prioritized-replay priorities but this run's replay is not "
+                         f"prioritized ({type(rb.sampler).__name__}): resume with the agent's PER setting of the run")
+    rb.sampler.load_state_dict(state)
+
+
 def sample_windows(rb: ReplayBuffer, spec: TrainSpec) -> tuple[TensorDictBase, torch.Tensor | None]:
     """One sample of ``[batch_size, length + 1]`` entries and, with a prioritized replay, the storage
     index of each window's first entry ``[batch_size]`` (for :func:`write_priorities`; else
