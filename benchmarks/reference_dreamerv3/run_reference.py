@@ -23,7 +23,8 @@ The loop is the reference's ``embodied.run.train_eval`` (1.5.0), copied so that 
 Unchanged: the prefill with a uniform random policy until the replay holds ``max(batch_steps,
 run.train_fill)`` sequences (those steps count towards ``run.steps`` and the train ratio, as in the
 reference), ``embodied.when.Ratio(train_ratio / batch_steps)`` updates after every policy step, the
-carried train state, the 100-step driver chunks, the replay (``embodied.replay.Uniform``, sampler
+carried train state (``--carry_state 0``: every batch from ``train_initial`` instead, an addition
+for the comparison with ours at ``algo.carry_state=false``), the 100-step driver chunks, the replay (``embodied.replay.Uniform``, sampler
 seed 0 as in the reference's ``make_replay``), the env wrappers (``train.wrap_env``). The DMC env is
 built with ``render=False`` (proprio only: the reference renders a 64x64 image every step otherwise).
 """
@@ -160,6 +161,9 @@ def main():
     ap.add_argument("--out", required=True, help="folder for eval.csv, train.csv, timing.json, config.yaml")
     ap.add_argument("--greedy_eval", type=int, default=1, help="also evaluate the actor's mode (our eval)")
     ap.add_argument("--fix_action_repeat", type=int, default=1, help="apply danijar/dreamerv3 PR #67 (0: 1.5.0 as released)")
+    ap.add_argument("--carry_state", type=int, default=1,
+                    help="1: each batch starts from the previous batch's last state (the reference); 0: from the "
+                         "initial state (the agent's train_initial, as ours with algo.carry_state=false)")
     args, rest = ap.parse_known_args()
     argv = ["--task", f"dmc_{args.task}", "--seed", str(args.seed), *rest]
     config = make_config(argv)
@@ -242,7 +246,7 @@ def main():
             batch[0] = next(dataset)
             t_data.add(time.perf_counter() - s)
             s = time.perf_counter()
-            outs, state[0], mets = agent.train(batch[0], state[0])
+            outs, state[0], mets = agent.train(batch[0], state[0] if args.carry_state else None)
             # agent.train returns device arrays for the carry: block so the time is the update's
             import jax
             jax.block_until_ready(state[0])
