@@ -292,7 +292,8 @@ def study(cfg, run_dir) -> list[dict]:
     from dreamsmooth.backends.common.devices import resolve_device
     from dreamsmooth.backends.common.guards import UpdateGuard
     from dreamsmooth.backends.common.loop import make_env, seed_everything
-    from dreamsmooth.backends.common.replay import make_replay, stored_transitions, transitions
+    from dreamsmooth.backends.common.replay import (make_replay, sample_windows, stored_transitions, transitions,
+                                                   write_priorities)
     from dreamsmooth.envs import reward_sources
 
     run_dir = pathlib.Path(run_dir)
@@ -347,8 +348,10 @@ def study(cfg, run_dir) -> list[dict]:
     logs = []
     t1 = time.perf_counter()
     for i in range(int(cfg.updates)):
-        batch = transitions(rb.sample(), spec.obs_keys)
-        logs.append(guard.update(batch.to(device, non_blocking=True), i))
+        window, starts = sample_windows(rb, spec)  # as the loop samples (TD-MPC: prioritized windows)
+        logs.append(guard.update(transitions(window, spec.obs_keys).to(device, non_blocking=True), i))
+        if starts is not None:  # prioritized replay: the agent's new priorities, as in the loop
+            write_priorities(rb, starts, agent.priorities())
     t_train = time.perf_counter() - t1
 
     names = reward_sources(name) if not name.startswith(("py:", "gym:")) else None

@@ -202,3 +202,25 @@ def test_bad_config_names_the_key(tmp_path):
         rp.study(make_cfg("algo=mbpo", "env=spike", "episodes=3", "heldout=3"), tmp_path)
     with pytest.raises(ValueError, match="data="):
         rp.study(make_cfg("algo=mbpo", "env=spike", f"data={tmp_path / 'nothing'}", *SMALL_MBPO), tmp_path / "x")
+
+
+def test_tdmpc_study_samples_prioritized_windows_and_writes_priorities_back(tmp_path, monkeypatch):
+    """TD-MPC (2022) trains on prioritized windows (PER): the study samples them as the loop does
+    and writes each update's priorities back, so its reward head sees the online sampling."""
+    from dreamsmooth.backends.common import replay
+
+    calls = []
+    original = replay.write_priorities
+
+    def spy(rb, starts, priorities):
+        calls.append(int(starts.numel()))
+        original(rb, starts, priorities)
+
+    monkeypatch.setattr(replay, "write_priorities", spy)
+    small = ["algo.latent_dim=32", "algo.mlp_dim=32", "algo.enc_dim=32", "algo.num_samples=16", "algo.num_elites=4",
+             "algo.num_pi_trajs=2", "algo.iterations=1", "algo.batch_size=16"]
+    cfg = make_cfg("algo=tdmpc", "env=spike", "smooth=gaussian", "episodes=6", "heldout=2", "updates=12",
+                   "+env.options.length=30", *small)
+    rows = rp.study(cfg, tmp_path)
+    assert calls == [16] * 12  # one write of batch_size priorities per update
+    assert [r["source"] for r in rows] == ["all"] and (tmp_path / "rates.csv").exists()
