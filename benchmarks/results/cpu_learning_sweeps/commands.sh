@@ -1,19 +1,24 @@
 #!/usr/bin/env bash
 # Issue 16 part 2: learning curves at CPU scale, smooth=none vs smooth=gaussian, 3 seeds, each
-# backend's tiny preset. From the repo root; every sweep is a plain harness multirun (2 jobs, one per
-# core; run again with the same arguments to resume a stopped sweep), then benchmarks/plot.py.
+# backend's tiny preset. From the repo root: `bash benchmarks/results/cpu_learning_sweeps/commands.sh
+# [tdmpc2] [mbpo]` (default: both). Every sweep is a plain harness multirun (JOBS jobs at once, default
+# 2: one per core; run the same command again to resume a stopped sweep), then benchmarks/plot.py.
 set -euo pipefail
 OUT=benchmarks/results/cpu_learning_sweeps
 COMMON="eval_every=2000 eval_episodes=2 logger=csv progress=false plot=false hydra.launcher.n_jobs=${JOBS:-2}"
+export OMP_NUM_THREADS=1
 
-# TD-MPC2 tiny: two sparse DMC tasks and the dense control, 8000 agent steps (16k frames)
-python benchmarks/run.py -m seed=0,1,2 algo=tdmpc2 \
-  env=dmc-cartpole-balance_sparse,dmc-ball_in_cup-catch,dmc-cartpole-balance smooth=none,gaussian \
-  steps=8000 $COMMON hydra.sweep.dir=$OUT/tdmpc2
-python benchmarks/plot.py $OUT/tdmpc2
+tdmpc2() {  # TD-MPC2 tiny: two sparse DMC tasks and the dense control, 8000 agent steps (16k frames)
+  python benchmarks/run.py -m seed=0,1,2 algo=tdmpc2 \
+    env=dmc-cartpole-balance_sparse,dmc-ball_in_cup-catch,dmc-cartpole-balance smooth=none,gaussian \
+    steps=8000 $COMMON hydra.sweep.dir=$OUT/tdmpc2
+  python benchmarks/plot.py $OUT/tdmpc2
+}
 
-# MBPO tiny: the sparse balance task and the dense control, 8000 agent steps
-python benchmarks/run.py -m seed=0,1,2 algo=mbpo \
-  env=dmc-cartpole-balance_sparse,dmc-cartpole-balance smooth=none,gaussian \
-  steps=8000 $COMMON hydra.sweep.dir=$OUT/mbpo
-python benchmarks/plot.py $OUT/mbpo
+mbpo() {  # MBPO tiny: the sparse balance task, 8000 agent steps
+  python benchmarks/run.py -m seed=0,1,2 algo=mbpo env=dmc-cartpole-balance_sparse smooth=none,gaussian \
+    steps=8000 $COMMON hydra.sweep.dir=$OUT/mbpo
+  python benchmarks/plot.py $OUT/mbpo
+}
+
+for what in ${@:-tdmpc2 mbpo}; do "$what"; done
