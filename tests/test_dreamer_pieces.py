@@ -434,7 +434,8 @@ def test_carry_state_feeds_each_batch_the_previous_batch_last_posterior():
             assert not deter.requires_grad
         else:
             assert seen[1][0] is None
-    assert make_config("paper").carry_state and make_config("tiny").carry_state
+    # the 2023 loop carries the state (paper); tiny's 16-step windows do not (presets.TINY_OVERRIDES)
+    assert make_config("paper").carry_state and not make_config("tiny").carry_state
 
 
 # ----------------------------------------------------------------------------- behaviour

@@ -160,16 +160,19 @@ class DreamerConfig:
 
 #: Values that ``tiny`` changes from ``paper`` (so that DreamerV3 learns on a 2-core CPU in minutes):
 #: a much smaller model (deter 128, MLPs 1 x 128, 16 x 16 latents, CNN depth 8), small batches of
-#: short sequences (8 x 16, so 128 imagination starts per update), a low train ratio (32 replayed
-#: steps per policy step, i.e. one update every 4 policy steps), larger learning rates (model 3e-4,
-#: actor 1e-4, critic 3e-4) and a shorter horizon (100, discount 0.99) so that the critic's value
-#: reaches its fixed point within the few thousand updates a CPU affords (with the paper's 333 and
-#: critic lr 1e-4 the value was still at 10% of it after 2k updates and the run did not beat a random
-#: policy: benchmarks/results/dreamer_cpu_learning_cartpole_balance). Everything else (losses,
-#: unimix, free bits, KL scales, two-hot heads, return normalisation, slow critic, lambda, entropy)
-#: is the paper's. Learning checks with these settings: benchmarks/results/dreamer_cpu_learning_swingup_carry
-#: (default) and dreamer_cpu_learning_ratio128 (train_ratio=128 on cartpole-balance). float32: at these widths bfloat16 autocast saves nothing on this CPU (the casts cost
-#: what the matmuls gain; benchmarks/dreamer_speed.py).
+#: short sequences (8 x 16, so 128 imagination starts per update), train ratio 64 (64 replayed steps
+#: per policy step, one update every 2 policy steps), larger learning rates (model 3e-4, actor 1e-4,
+#: critic 3e-4), a shorter horizon (100, discount 0.99) so that the critic's value reaches its fixed
+#: point within the few thousand updates a CPU affords (with the paper's 333 and critic lr 1e-4 the
+#: value was still at 10% of it after 2k updates: benchmarks/results/dreamer_cpu_learning_cartpole_balance),
+#: and no carried training state (``carry_state=False``: every 16-step window starts from the initial
+#: state). With windows this short, the 2023 carry starts each one from the last state of an
+#: unrelated window, and on cartpole-balance that did not learn: at train ratio 32 neither ours nor
+#: the reference 1.5.0 beat a random policy in 20k steps, and at ratio 64 / 128 ours with the carry
+#: stayed below the same ratio without it (benchmarks/results/dreamer_vs_reference/README.md has the
+#: runs). Everything else (losses, unimix, free bits, KL scales, two-hot heads, return normalisation,
+#: slow critic, lambda, entropy) is the paper's. float32: at these widths bfloat16 autocast saves
+#: nothing on this CPU (the casts cost what the matmuls gain; benchmarks/dreamer_speed.py).
 TINY_OVERRIDES = dict(
     precision="float32",
     deter=128,
@@ -180,7 +183,8 @@ TINY_OVERRIDES = dict(
     classes=16,
     batch_size=8,
     batch_length=16,
-    train_ratio=32.0,
+    train_ratio=64.0,
+    carry_state=False,
     model_lr=3e-4,
     actor_lr=1e-4,
     critic_lr=3e-4,
