@@ -46,3 +46,14 @@ nice python benchmarks/reward_prediction.py -m algo=dreamer env=$ENV smooth=none
 nice python benchmarks/reward_prediction.py -m algo=dreamer env=$ENV smooth=none,gaussian seed=1,2 \
     $COMMON updates=2000 hydra.sweep.dir=$OUT/${ENV}_dreamer_updates2000_seeds12 hydra.launcher.n_jobs=2
 python benchmarks/reward_prediction.py summarize $OUT
+
+# TD-MPC (2022) tiny, 300 updates, 3 seeds (session 6; the study samples its prioritized windows
+# and writes the priorities back, as the loop does)
+nice python benchmarks/reward_prediction.py -m algo=tdmpc env=$ENV smooth=none,gaussian seed=0,1,2 \
+    $COMMON hydra.sweep.dir=$OUT/${ENV}_tdmpc hydra.launcher.n_jobs=1
+python benchmarks/reward_prediction.py summarize $OUT
+
+# DreamerV3 with the uniform and EMA kernels, 2000 updates, seed 0 (session 6; seeds 1 and 2 did not fit)
+nice python benchmarks/reward_prediction.py -m algo=dreamer env=$ENV smooth=uniform,ema seed=0 \
+    $COMMON updates=2000 hydra.sweep.dir=$OUT/${ENV}_dreamer_updates2000_uniform_ema hydra.launcher.n_jobs=1
+python benchmarks/reward_prediction.py summarize $OUT
