@@ -307,6 +307,7 @@ def study(cfg, run_dir) -> list[dict]:
     if cfg.algo.name not in registry.names():
         raise harness.ConfigError(f"algo.name: unknown backend {cfg.algo.name!r}; allowed values: "
                                   f"{', '.join(registry.names())}")
+    harness.apply_paper_smoothing(cfg)  # smooth=ema's alpha: auto -> the paper's value for this env
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     t0 = time.perf_counter()
     if cfg.get("threads"):

@@ -224,3 +224,13 @@ def test_tdmpc_study_samples_prioritized_windows_and_writes_priorities_back(tmp_
     rows = rp.study(cfg, tmp_path)
     assert calls == [16] * 12  # one write of batch_size priorities per update
     assert [r["source"] for r in rows] == ["all"] and (tmp_path / "rates.csv").exists()
+
+
+def test_ema_alpha_auto_is_the_papers_value_for_the_env(tmp_path):
+    """smooth=ema ships alpha: auto; the study resolves it as run.py does (0.33 outside the paper's
+    Hand/RoboDesk/Crafter/Atari settings) and records the number in config.yaml."""
+    cfg = make_cfg("algo=mbpo", "env=spike", "smooth=ema", "episodes=4", "heldout=2", "updates=5",
+                   "+env.options.length=30", *SMALL_MBPO)
+    assert cfg.smooth.alpha == "auto"
+    rp.study(cfg, tmp_path)
+    assert OmegaConf.load(tmp_path / "config.yaml").smooth.alpha == 0.33
