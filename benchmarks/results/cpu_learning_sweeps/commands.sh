@@ -21,4 +21,10 @@ mbpo() {  # MBPO tiny: the sparse balance task, 8000 agent steps
   python benchmarks/plot.py $OUT/mbpo
 }
 
+# Session 6 ran `tdmpc2` with JOBS=1 beside other jobs, and a second process for seed 2 in reverse order
+# into the same sweep dir (each run dir is locked by the process training it, so the two never
+# train the same run; the first to reach a run the other holds stops):
+#   python benchmarks/run.py -m seed=2 algo=tdmpc2 env=dmc-cartpole-balance,dmc-ball_in_cup-catch,dmc-cartpole-balance_sparse \
+#     smooth=gaussian,none steps=8000 $COMMON hydra.sweep.dir=$OUT/tdmpc2
+
 for what in ${@:-tdmpc2 mbpo}; do "$what"; done

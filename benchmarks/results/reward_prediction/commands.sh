@@ -53,7 +53,9 @@ nice python benchmarks/reward_prediction.py -m algo=tdmpc env=$ENV smooth=none,g
     $COMMON hydra.sweep.dir=$OUT/${ENV}_tdmpc hydra.launcher.n_jobs=1
 python benchmarks/reward_prediction.py summarize $OUT
 
-# DreamerV3 with the uniform and EMA kernels, 2000 updates, seed 0 (session 6; seeds 1 and 2 did not fit)
+# DreamerV3 with the uniform and EMA kernels, 2000 updates, seed 0 (session 6; seeds 1 and 2 did not fit).
+# The EMA job of this sweep first failed on `alpha: auto` (the study did not resolve it yet); it was
+# rerun alone with `smooth=ema` into the same sweep dir after the fix.
 nice python benchmarks/reward_prediction.py -m algo=dreamer env=$ENV smooth=uniform,ema seed=0 \
     $COMMON updates=2000 hydra.sweep.dir=$OUT/${ENV}_dreamer_updates2000_uniform_ema hydra.launcher.n_jobs=1
 python benchmarks/reward_prediction.py summarize $OUT
