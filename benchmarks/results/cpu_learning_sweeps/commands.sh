@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Issue 16 part 2: learning curves at CPU scale, smooth=none vs smooth=gaussian, 3 seeds, each
 # backend's tiny preset. From the repo root: `bash benchmarks/results/cpu_learning_sweeps/commands.sh
-# [tdmpc2] [mbpo]` (default: both). Every sweep is a plain harness multirun (JOBS jobs at once, default
+# [tdmpc2] [mbpo] [tdmpc]` (default: all three). Every sweep is a plain harness multirun (JOBS jobs at once, default
 # 2: one per core; run the same command again to resume a stopped sweep), then benchmarks/plot.py.
 set -euo pipefail
 OUT=benchmarks/results/cpu_learning_sweeps
@@ -21,10 +21,16 @@ mbpo() {  # MBPO tiny: the sparse balance task, 8000 agent steps
   python benchmarks/plot.py $OUT/mbpo
 }
 
+tdmpc() {  # TD-MPC (2022) tiny: ball_in_cup-catch, 8000 agent steps (session 6 ran seed 0, then seeds 1,2)
+  python benchmarks/run.py -m seed=0,1,2 algo=tdmpc env=dmc-ball_in_cup-catch smooth=none,gaussian \
+    steps=8000 $COMMON hydra.sweep.dir=$OUT/tdmpc
+  python benchmarks/plot.py $OUT/tdmpc
+}
+
 # Session 6 ran `tdmpc2` with JOBS=1 beside other jobs, and a second process for seed 2 in reverse order
 # into the same sweep dir (each run dir is locked by the process training it, so the two never
 # train the same run; the first to reach a run the other holds stops):
 #   python benchmarks/run.py -m seed=2 algo=tdmpc2 env=dmc-cartpole-balance,dmc-ball_in_cup-catch,dmc-cartpole-balance_sparse \
 #     smooth=gaussian,none steps=8000 $COMMON hydra.sweep.dir=$OUT/tdmpc2
 
-for what in ${@:-tdmpc2 mbpo}; do "$what"; done
+for what in ${@:-tdmpc2 mbpo tdmpc}; do "$what"; done
