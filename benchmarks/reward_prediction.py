@@ -21,8 +21,9 @@ config groups ``algo=``, ``env=``, ``smooth=``, ``seed=``):
    there, so that the runs of a sweep collect them once.
 3. Training: the training episodes go into the loop's replay
    (:func:`~dreamsmooth.backends.common.replay.make_replay`, the ``smooth`` kernel on its write
-   path), then ``updates`` calls of ``agent.update(transitions(rb.sample(), obs_keys))`` through the
-   loop's :class:`~dreamsmooth.backends.common.guards.UpdateGuard`, as the loop makes them.
+   path), then ``updates`` updates through the loop's own update step
+   (:func:`~dreamsmooth.backends.common.replay.replay_update`: its window sampling, prioritized where
+   the agent asks, the :class:`~dreamsmooth.backends.common.guards.UpdateGuard`, priorities written back).
 4. Measurement, on each held-out episode ``[T]`` (root observations rebuilt by ``transitions``):
    ``predicted = agent.predict_rewards(episode)``, ``target`` = the smoothed reward (the raw
    reward for ``smooth=none``), per reward source of the env (``envs.reward_sources``; an env
@@ -292,8 +293,7 @@ def study(cfg, run_dir) -> list[dict]:
     from dreamsmooth.backends.common.devices import resolve_device
     from dreamsmooth.backends.common.guards import UpdateGuard
     from dreamsmooth.backends.common.loop import make_env, seed_everything
-    from dreamsmooth.backends.common.replay import (make_replay, sample_windows, stored_transitions, transitions,
-                                                   write_priorities)
+    from dreamsmooth.backends.common.replay import make_replay, replay_update, stored_transitions, transitions
     from dreamsmooth.envs import reward_sources
 
     run_dir = pathlib.Path(run_dir)
@@ -348,11 +348,8 @@ def study(cfg, run_dir) -> list[dict]:
     guard = UpdateGuard(agent, run_dir)
     logs = []
     t1 = time.perf_counter()
-    for i in range(int(cfg.updates)):
-        window, starts = sample_windows(rb, spec)  # as the loop samples (TD-MPC: prioritized windows)
-        logs.append(guard.update(transitions(window, spec.obs_keys).to(device, non_blocking=True), i))
-        if starts is not None:  # prioritized replay: the agent's new priorities, as in the loop
-            write_priorities(rb, starts, agent.priorities())
+    for i in range(int(cfg.updates)):  # the loop's update (TD-MPC: prioritized windows, priorities written back)
+        logs.append(replay_update(rb, spec, guard, agent, device, i))
     t_train = time.perf_counter() - t1
 
     names = reward_sources(name) if not name.startswith(("py:", "gym:")) else None

@@ -311,7 +311,7 @@ def prepare_run_dir(cfg: DictConfig, run_dir: pathlib.Path) -> bool:
     if resumed:
         old = OmegaConf.load(path)
         # a subtree the old run did not record (``replay`` before it existed) is not compared
-        keys = [key for key in IDENTITY_KEYS if key in old or key != "replay"]
+        keys = [key for key in IDENTITY_KEYS if key in old]
         new_flat = {k: v for key in keys if key in cfg for k, v in _flat(cfg[key], f"{key}.").items()}
         old_flat = {k: v for key in keys if key in old for k, v in _flat(old[key], f"{key}.").items()}
         diff = sorted(k for k in set(new_flat) | set(old_flat) if new_flat.get(k) != old_flat.get(k))

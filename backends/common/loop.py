@@ -43,7 +43,7 @@ from .collect import EnvStepper
 from .config import cfg_get
 from .devices import resolve_device
 from .evaluate import evaluate
-from .replay import load_sampler_state, make_replay, sample_windows, sampler_state, transitions, write_priorities
+from .replay import load_sampler_state, make_replay, replay_update, sampler_state
 from .replay_log import load_run
 from .run_lock import locked_run_dir
 from .run_logger import RunLogger
@@ -268,13 +268,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
                 step = counters["agent_steps"]
                 if step >= spec.learning_starts and len(rb) >= min_stored:
                     for _ in range(ratio(n * num_envs)):
-                        window, starts = sample_windows(rb, spec)
-                        batch = transitions(window, spec.obs_keys)
-                        if device.type == "cuda":
-                            batch = batch.pin_memory()
-                        upd_rows.append(guard.update(batch.to(device, non_blocking=True), step))
-                        if starts is not None:  # prioritized replay: the agent's new priorities
-                            write_priorities(rb, starts, agent.priorities())
+                        upd_rows.append(replay_update(rb, spec, guard, agent, device, step))
                         counters["updates"] += 1
                 for ep in finished:
                     counters["episodes"] += 1

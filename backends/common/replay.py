@@ -153,6 +153,21 @@ def write_priorities(rb: ReplayBuffer, starts: torch.Tensor, priorities: torch.T
     rb.update_priority(starts, p)
 
 
+def replay_update(rb: ReplayBuffer, spec: TrainSpec, guard, agent, device: torch.device, step: int) -> dict:
+    """One update as the loop makes it: windows from :func:`sample_windows`, their
+    :func:`transitions` on ``device`` (pinned first on CUDA), ``guard.update(batch, step)`` (an
+    :class:`~.guards.UpdateGuard`), then, with a prioritized replay, the agent's new priorities
+    written back (:func:`write_priorities`). Returns the update's metrics."""
+    window, starts = sample_windows(rb, spec)
+    batch = transitions(window, spec.obs_keys)
+    if device.type == "cuda":
+        batch = batch.pin_memory()
+    out = guard.update(batch.to(device, non_blocking=True), step)
+    if starts is not None:
+        write_priorities(rb, starts, agent.priorities())
+    return out
+
+
 def transitions(window: TensorDictBase, obs_keys) -> TensorDictBase:
     """``[B, L + 1]`` consecutive entries -> ``[B, L]`` steps in torchrl's layout: entries
     ``1..L`` with their root observations rebuilt from the entry before (``obs_t`` = the previous
