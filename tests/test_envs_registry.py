@@ -9,6 +9,8 @@ import pytest
 from dreamsmooth import envs
 from dreamsmooth.envs import MissingDependencyError, UnknownEnvironmentError, make, names
 
+import benchmark_scripts
+
 
 def test_unknown_name_errors_name_the_extra():
     with pytest.raises(UnknownEnvironmentError) as err:
@@ -70,15 +72,10 @@ def test_every_family_in_names():
 
 
 def test_env_speed_benchmark_runs(tmp_path, capsys):
-    import importlib.util
     import json
-    from pathlib import Path
 
     pytest.importorskip("dm_control")
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "env_speed.py"
-    spec = importlib.util.spec_from_file_location("env_speed", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = benchmark_scripts.load("env_speed")
     out = tmp_path / "speeds.json"
     assert mod.main(["--envs", "dmc-cartpole-swingup", "--modes", "state", "pixels-fast",
                      "--seconds", "0.2", "--json", str(out)]) == 0

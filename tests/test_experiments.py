@@ -12,14 +12,14 @@ Configs naming an algorithm whose group (benchmarks/conf/algo/<name>.yaml) is no
 
 from __future__ import annotations
 
-import importlib.util
 import pathlib
-import sys
 
 import pytest
 import yaml
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
+
+import benchmark_scripts
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks"
@@ -31,13 +31,7 @@ ALGOS = {p.stem for p in (CONF / "algo").glob("*.yaml")}
 
 
 def _run_module():
-    if "run" in sys.modules and getattr(sys.modules["run"], "__file__", None) == str(BENCH / "run.py"):
-        return sys.modules["run"]
-    spec = importlib.util.spec_from_file_location("run", BENCH / "run.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["run"] = module
-    spec.loader.exec_module(module)
-    return module
+    return benchmark_scripts.load("run")
 
 
 run_mod = _run_module()

@@ -21,21 +21,15 @@ from omegaconf import OmegaConf
 
 from dreamsmooth.backends.common import metrics
 
+import benchmark_scripts
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks"
 CONF = BENCH / "conf"
 
 
-def _load(name):
-    spec = importlib.util.spec_from_file_location(name, BENCH / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-run_mod = _load("run")
-plot_mod = _load("plot")
+run_mod = benchmark_scripts.load("run")
+plot_mod = benchmark_scripts.load("plot")
 
 BACKENDS = sorted(p.stem for p in (CONF / "algo").glob("*.yaml"))
 VECTOR_ENV = "dmc-cartpole-balance_sparse"

@@ -3,10 +3,8 @@ the per-env paper settings (Table 1) the harness applies, and the paper code's u
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import pathlib
-import sys
 
 import numpy as np
 import pytest
@@ -16,18 +14,14 @@ from omegaconf import OmegaConf
 from dreamsmooth import RewardSmoother, envs
 from dreamsmooth.kernels import make_kernel
 
+import benchmark_scripts
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CONF = ROOT / "benchmarks" / "conf"
 
 
 def _run_module():
-    if "run" in sys.modules and getattr(sys.modules["run"], "__file__", "") == str(ROOT / "benchmarks" / "run.py"):
-        return sys.modules["run"]
-    spec = importlib.util.spec_from_file_location("run", ROOT / "benchmarks" / "run.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["run"] = module
-    spec.loader.exec_module(module)
-    return module
+    return benchmark_scripts.load("run")
 
 
 def _cfg(*overrides):

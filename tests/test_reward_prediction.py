@@ -4,16 +4,16 @@ here, step by step), and tiny end-to-end runs on the ``spike`` env through the H
 from __future__ import annotations
 
 import csv
-import importlib.util
 import math
 import pathlib
-import sys
 
 import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
+
+import benchmark_scripts
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks"
@@ -22,18 +22,8 @@ CONF = BENCH / "conf"
 torch.set_num_threads(1)
 
 
-def _load(name):
-    if name in sys.modules and getattr(sys.modules[name], "__file__", None) == str(BENCH / f"{name}.py"):
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, BENCH / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-harness = _load("run")
-rp = _load("reward_prediction")
+harness = benchmark_scripts.load("run")
+rp = benchmark_scripts.load("reward_prediction")
 
 
 # ------------------------------------------------------------------------------ references

@@ -15,6 +15,8 @@ from dreamsmooth.backends.tdmpc2.model import (
     PixelEncoder, ShiftAug, build_networks, discount_from_episode_length)
 from dreamsmooth.backends.tdmpc2.presets import PRESETS, resolve
 
+import benchmark_scripts
+
 torch.set_num_threads(1)
 
 
@@ -194,10 +196,4 @@ def test_paper_size_update_and_plan_run(pixels):
 
 
 def _load_speed_module():
-    import importlib.util
-    import pathlib
-    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "tdmpc_speed.py"
-    spec = importlib.util.spec_from_file_location("tdmpc_speed", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return benchmark_scripts.load("tdmpc_speed")
