@@ -361,6 +361,10 @@ def test_several_envs_then_a_longer_budget_extends_the_run(tmp_path, algo):
     assert out[metrics.AGENT_STEPS] == 300
     again = registry.train_fn(algo)(cfg, tmp_path)
     assert again[metrics.UPDATES] == out[metrics.UPDATES]
+    assert again[metrics.EVAL_RETURN] == out[metrics.EVAL_RETURN]  # the saved evaluation, not a new one
+    with open(tmp_path / "metrics.csv") as f:
+        eval_steps = [int(float(r["step"])) for r in csv.DictReader(f) if r.get(metrics.EVAL_RETURN)]
+    assert eval_steps == [150, 300]  # one evaluation at each end of a budget
     data, transform, state = stored(cfg, tmp_path)
     assert state["capacity"] >= 300 and len(stored_steps(data)) + transform.pending_steps == 300
     torch.testing.assert_close(data[: len(old)].get(("next", "reward")), old.get(("next", "reward")))

@@ -180,6 +180,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
     evals, ckpts, logs = Every(eval_every), Every(ckpt_every), Every(log_every)
     ratio = Ratio(spec.update_ratio, burst=spec.pretrain_updates)
     counters = {"agent_steps": 0, "updates": 0, "episodes": 0, "wall_time": 0.0}
+    final: dict[str, float] = {}  # the latest evaluation's and episode's metrics, checkpointed
 
     state, replay_log = load_run(run_dir, rb)
     resumed = state is not None
@@ -194,6 +195,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
         for obj, key in ((evals, "eval"), (ckpts, "checkpoint"), (logs, "log"), (ratio, "ratio")):
             obj.load_state_dict(state["schedules"][key])
         counters = dict(state["counters"])
+        final.update(state.get("final", {}))  # the last evaluation: a finished run started again is not re-evaluated
         checkpoint.restore_rng(state["rng"])
         load_sampler_state(rb, state.get("sampler"))  # PER priorities (checkpoints before they were saved: none)
         transform.flush(rb)  # the cut episode: its pending steps are written (as truncated)
@@ -214,7 +216,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
     # back at most future_radius steps)
     min_stored = spec.length + 2 if num_envs == 1 else num_envs * (spec.length + 2 + smoother.future_radius)
     t_run, wall0 = time.perf_counter(), float(counters["wall_time"])
-    eval_env, final, upd_rows = None, {}, []
+    eval_env, upd_rows = None, []
     last_save = time.perf_counter()
     t_log, steps_log = time.perf_counter(), counters["agent_steps"]
 
@@ -237,7 +239,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
             "schedules": {"eval": evals.state_dict(), "checkpoint": ckpts.state_dict(),
                           "log": logs.state_dict(), "ratio": ratio.state_dict()},
             "counters": dict(counters), "rng": checkpoint.rng_state(), "sampler": sampler_state(rb),
-            "smoother": smoother_settings(smoother)}, buffers={"replay": replay_log})
+            "smoother": smoother_settings(smoother), "final": dict(final)}, buffers={"replay": replay_log})
         replay_log.prune()
         last_save = time.perf_counter()
 
