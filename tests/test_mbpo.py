@@ -87,6 +87,26 @@ def test_ensemble_checks_its_settings():
         GaussianEnsemble(2, 2, ensemble_size=3, num_elites=4)
     with pytest.raises(ValueError, match="weight_decay"):
         GaussianEnsemble(2, 2, layers=4, weight_decay=[1e-5, 1e-5])
+    with pytest.raises(ValueError, match="nll_beta"):
+        GaussianEnsemble(2, 2, nll_beta=1.5)
+
+
+@pytest.mark.parametrize("beta", [0.0, 0.5, 1.0])
+def test_beta_nll_gradients_against_the_hand_written_formula(beta):
+    """d loss / d mean = 2 (mu - y) var^(beta - 1) / (N D) per member (var^beta held constant), and
+    d loss / d logvar = var^beta (1 - (mu - y)^2 / var) / (N D): beta 0 is the plain Gaussian NLL,
+    beta 1 gives the mean the gradient of an MSE whatever the variance."""
+    torch.manual_seed(0)
+    model = GaussianEnsemble(3, 2, ensemble_size=2, num_elites=1, hidden=4, layers=1, weight_decay=0.0, nll_beta=beta)
+    mean = torch.randn(2, 5, 2, requires_grad=True)
+    logvar = (torch.randn(2, 5, 2) * 2).requires_grad_(True)
+    model._forward_normalised = lambda xn: (mean, logvar)  # the network's outputs, fixed by hand
+    y = torch.randn(2, 5, 2)
+    model.loss(torch.zeros(2, 5, 3), y).backward()
+    var, n = logvar.detach().exp(), 5 * 2
+    err = mean.detach() - y
+    torch.testing.assert_close(mean.grad, 2 * err * var ** (beta - 1) / n)
+    torch.testing.assert_close(logvar.grad, var ** beta * (1 - err ** 2 / var) / n)
 
 
 # ---------------------------------------------------------------------------- schedule and buffers

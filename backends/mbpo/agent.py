@@ -76,7 +76,8 @@ class Mbpo:
         self.model = GaussianEnsemble(
             obs_dim + action_dim, 1 + obs_dim, ensemble_size=int(p["ensemble_size"]),
             num_elites=int(p["num_elites"]), hidden=int(p["model_hidden"]), layers=int(p["model_layers"]),
-            weight_decay=p["model_weight_decay"], lr=float(p["model_lr"])).to(self.device)
+            weight_decay=p["model_weight_decay"], lr=float(p["model_lr"]),
+            nll_beta=float(p["model_nll_beta"])).to(self.device)
         width, depth = int(p["sac_hidden"]), int(p["sac_layers"])
         actor_net = nn.Sequential(MLP(in_features=obs_dim, out_features=2 * action_dim, num_cells=[width] * depth,
                                       activation_class=nn.ReLU), NormalParamExtractor())

@@ -12,6 +12,10 @@ behaviour of jannerm/mbpo (``mbpo/models/bnn.py``, ``constructor.py``) and faceb
   ``logvar = min + softplus(logvar - min)``; the loss adds ``0.01 * (sum max - sum min)``.
 * Loss: Gaussian NLL ``mean((mu - y)^2 exp(-logvar) + logvar)`` summed over members, plus L2 weight
   decay per layer (``weight_decay``: one value or one per layer, jannerm's 2.5e-5 ... 1e-4).
+  ``nll_beta > 0``: beta-NLL (Seitzer et al., ICLR 2022; not in MBPO or its references), each
+  element's NLL weighted by ``stop_gradient(var ** beta)``; ``beta = 1`` gives the mean the gradient
+  of a plain MSE. With ``beta = 0`` (MBPO's loss) a learned variance can explain rare large targets
+  (sparse rewards) as noise instead of fitting them (benchmarks/results/reward_prediction/, session 7).
 * Normalisation: inputs and targets standardised with the statistics of the training data at each
   :meth:`fit` (jannerm standardises inputs only; the targets here too, so that the scalar reward and
   the state deltas get comparable weight; predictions are returned in the original units).
@@ -50,10 +54,14 @@ class GaussianEnsemble(nn.Module):
 
     def __init__(self, in_dim: int, out_dim: int, *, ensemble_size: int = 7, num_elites: int = 5,
                  hidden: int = 200, layers: int = 4, weight_decay=(2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4),
-                 lr: float = 1e-3):
+                 lr: float = 1e-3, nll_beta: float = 0.0):
         super().__init__()
         if not 1 <= num_elites <= ensemble_size:
             raise ValueError(f"num_elites must be in [1, ensemble_size={ensemble_size}], got {num_elites}")
+        if not 0.0 <= float(nll_beta) <= 1.0:
+            raise ValueError(f"nll_beta must lie in [0, 1] (0: MBPO's Gaussian NLL, 1: the mean fitted as by MSE), "
+                             f"got {nll_beta}")
+        self.nll_beta = float(nll_beta)
         self.in_dim, self.out_dim, self.ensemble_size, self.num_elites = in_dim, out_dim, ensemble_size, num_elites
         sizes = [in_dim] + [hidden] * layers + [2 * out_dim]
         self.layers = nn.ModuleList(EnsembleLinear(ensemble_size, a, b) for a, b in zip(sizes[:-1], sizes[1:]))
@@ -101,7 +109,10 @@ class GaussianEnsemble(nn.Module):
     def loss(self, xn: torch.Tensor, yn: torch.Tensor) -> torch.Tensor:
         """Training loss on normalised ``xn [E, N, in]``, ``yn [E, N, out]``."""
         mean, logvar = self._forward_normalised(xn)
-        nll = (((mean - yn) ** 2) * torch.exp(-logvar) + logvar).mean(dim=(1, 2)).sum()
+        nll = ((mean - yn) ** 2) * torch.exp(-logvar) + logvar
+        if self.nll_beta > 0.0:
+            nll = nll * torch.exp(self.nll_beta * logvar).detach()
+        nll = nll.mean(dim=(1, 2)).sum()
         decay = sum(d * 0.5 * (layer.weight ** 2).sum() for d, layer in zip(self.weight_decay, self.layers))
         bounds = 0.01 * (self.max_logvar.sum() - self.min_logvar.sum())
         return nll + decay + bounds

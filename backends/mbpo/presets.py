@@ -18,7 +18,8 @@ defaults (``examples/config/*``, ``mbpo/static``, ``softlearning`` SAC) as summa
   no demonstrations.
 * Model: 7 members, 5 elites, 4 hidden swish layers, Adam 1e-3, per-layer weight decay
   2.5e-5/5e-5/7.5e-5/7.5e-5/1e-4, held-out ratio 0.2 (at most 5000), batch 256, stop after 5
-  epochs without a 1% held-out improvement; retrained every 250 agent steps.
+  epochs without a 1% held-out improvement; retrained every 250 agent steps. Gaussian NLL loss
+  (``model_nll_beta`` 0; > 0 is beta-NLL, an option outside the paper: see ensemble.py).
 * Rollouts: 100000 start states every 250 steps, length schedule [20, 150, 1, 1] over epochs of
   1000 steps, model buffer keeping ``model_retain_epochs`` = 1 epoch, real ratio 0.05.
 * SAC: 2 hidden layers, lr 3e-4, batch 256, gamma 0.99, tau 5e-3, automatic entropy (target
@@ -51,7 +52,7 @@ _COMMON: dict[str, Any] = dict(
     # dynamics model
     ensemble_size=7, num_elites=5, model_hidden=None, model_layers=4, model_lr=1e-3,
     model_weight_decay=[2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4], model_batch_size=256,
-    holdout_ratio=0.2, max_holdout=5000, model_patience=5, max_model_epochs=None,
+    holdout_ratio=0.2, max_holdout=5000, model_patience=5, max_model_epochs=None, model_nll_beta=0.0,
     model_train_every=250,
     # model rollouts
     rollout_batch_size=100_000, rollout_schedule=[20, 150, 1, 1], epoch_length=1000,

@@ -17,6 +17,7 @@ holdout_ratio: null
 max_holdout: null
 model_patience: null
 max_model_epochs: null
+model_nll_beta: null      # 0: MBPO's Gaussian NLL; (0, 1]: beta-NLL (Seitzer et al. 2022), not in the paper
 model_train_every: null   # agent steps between model retrainings
 # model rollouts
 rollout_batch_size: null
