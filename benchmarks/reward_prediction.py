@@ -70,7 +70,7 @@ if str(HERE) not in sys.path:
 import run as harness  # noqa: E402  (registers env=<name> groups and the ds_run_name resolver)
 
 COLUMNS = ("algo", "env", "smooth", "seed", "source", "events", "rate", "rate_within_k", "false_positive_rate")
-EXTRA_COLUMNS = ("reward_mse", "event_mse", "data", "updates")
+EXTRA_COLUMNS = ("reward_mse", "event_mse", "data", "updates", "settings")
 ALL = "all"
 
 
@@ -433,16 +433,28 @@ def run_results_md(rows: list[dict], summary: dict, cfg) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: config keys that do not change what a study run measures, besides plot.NOT_SETTINGS
+NOT_STUDY_SETTINGS = ("data_cache",)
+
+
+def _group_key(r: dict) -> tuple:
+    return (r["algo"], r["env"], r.get("data", ""), int(r.get("updates", 0) or 0), r["smooth"])
+
+
 def rows_by_run(run_dirs) -> list[dict]:
     """Rows of the ``rates.csv`` files of ``run_dirs``, each with its method label (the paper's
-    names, :func:`plot.method_label` of the run's config)."""
+    names, :func:`plot.method_label` of the run's config) and ``settings``: the config keys whose
+    values differ among the runs of the same algo, env, data, updates and kernel (e.g.
+    ``algo.model_nll_beta=0.5``), so that two configurations are never pooled as seeds."""
     from omegaconf import OmegaConf
 
     plot = harness._plot_module()
-    out = []
+    out, flats = [], []
     for d in run_dirs:
         d = pathlib.Path(d)
-        label = plot.method_label(OmegaConf.load(d / "config.yaml"))
+        cfg = OmegaConf.load(d / "config.yaml")
+        label = plot.method_label(cfg)
+        flat = {k: v for k, v in plot._flat_config(cfg).items() if k.split(".")[0] not in NOT_STUDY_SETTINGS}
         with open(d / "rates.csv", newline="") as f:
             for r in csv.DictReader(f):
                 for c in ("rate", "rate_within_k", "false_positive_rate", "reward_mse", "event_mse"):
@@ -450,6 +462,17 @@ def rows_by_run(run_dirs) -> list[dict]:
                         r[c] = float(r[c]) if r[c] not in ("", "nan") else float("nan")
                 r["events"], r["seed"], r["method"] = int(r["events"]), int(r["seed"]), label
                 out.append(r)
+                flats.append(flat)
+    groups: dict[tuple, list[int]] = {}
+    for i, r in enumerate(out):
+        groups.setdefault(_group_key(r), []).append(i)
+    for idx in groups.values():
+        keys = sorted({k for i in idx for k in flats[i]})
+        varying = [k for k in keys if len({flats[i].get(k, "<unset>") for i in idx}) > 1]
+        for i in idx:
+            out[i]["settings"] = ", ".join(f"{k}={flats[i].get(k, '<unset>')}" for k in varying)
+            if out[i]["settings"]:
+                out[i]["method"] = f"{out[i]['method']} [{out[i]['settings']}]"
     return out
 
 
@@ -466,13 +489,15 @@ def _stat(values) -> str:
 
 
 def summary_table(rows: list[dict]) -> str:
-    """Markdown: per algo x env x data x updates x smooth x source, median [min, max] over seeds."""
+    """Markdown: per algo x env x data x updates x smooth x settings x source (settings: see
+    :func:`rows_by_run`), median [min, max] over the runs (seeds; repeated sweeps of one config add runs)."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
-        key = (r["algo"], r["env"], r.get("data", ""), int(r.get("updates", 0) or 0), r["smooth"], r["source"])
+        key = (*_group_key(r), r.get("settings", ""), r["source"])
         groups.setdefault(key, []).append(r)
-    lines = ["| algo | env | data | updates | smooth | source | seeds | events (median) | rate | rate within k "
-             "| false-positive rate | event MSE |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| algo | env | data | updates | smooth | settings | source | runs | events (median) | rate "
+             "| rate within k | false-positive rate | event MSE |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for key in sorted(groups):
         g = groups[key]
         lines.append(f"| {' | '.join(map(str, key))} | {len(g)} | {int(np.median([r['events'] for r in g]))} | "

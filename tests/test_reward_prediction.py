@@ -130,10 +130,10 @@ def _rows(path):
 
 def test_end_to_end_on_spike_and_summary(tmp_path):
     dirs = []
-    for smooth in ("none", "gaussian"):
+    for smooth, extra in (("none", ()), ("gaussian", ()), ("none", ("algo.model_nll_beta=0.5",))):
         cfg = make_cfg("algo=mbpo", "env=spike", f"smooth={smooth}", "episodes=6", "heldout=2", "updates=40",
-                       "+env.options.length=30", *SMALL_MBPO)
-        run_dir = tmp_path / smooth
+                       "+env.options.length=30", *SMALL_MBPO, *extra)
+        run_dir = tmp_path / (smooth + "".join(extra))
         rows = rp.study(cfg, run_dir)
         dirs.append(run_dir)
         assert [r["source"] for r in rows] == ["all"]  # spike has one sparse source
@@ -159,9 +159,13 @@ def test_end_to_end_on_spike_and_summary(tmp_path):
     assert _rows(dirs[0] / "rates.csv")[0]["events"] == _rows(dirs[1] / "rates.csv")[0]["events"]
     out = rp.summarize(tmp_path)
     text = out.read_text()
-    assert "| mbpo | spike | random | 40 | gaussian | all | 1 |" in text
-    assert "| mbpo | spike | random | 40 | none | all | 1 |" in text
-    assert len(_rows(tmp_path / "rates.csv")) == 2
+    # a run with another algo setting is its own row (never pooled with the default's seeds)
+    assert "| mbpo | spike | random | 40 | gaussian |  | all | 1 |" in text
+    assert "| mbpo | spike | random | 40 | none | algo.model_nll_beta=None | all | 1 |" in text
+    assert "| mbpo | spike | random | 40 | none | algo.model_nll_beta=0.5 | all | 1 |" in text
+    summary_rows = _rows(tmp_path / "rates.csv")
+    assert len(summary_rows) == 3
+    assert sorted(r["settings"] for r in summary_rows) == ["", "algo.model_nll_beta=0.5", "algo.model_nll_beta=None"]
     assert (tmp_path / "plots" / "reward_prediction_rates.png").exists()
 
 

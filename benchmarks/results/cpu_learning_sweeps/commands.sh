@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Issue 16 part 2: learning curves at CPU scale, smooth=none vs smooth=gaussian, 3 seeds, each
 # backend's tiny preset. From the repo root: `bash benchmarks/results/cpu_learning_sweeps/commands.sh
-# [tdmpc2] [mbpo] [tdmpc]` (default: all three). Every sweep is a plain harness multirun (JOBS jobs at once, default
+# [tdmpc2] [mbpo] [tdmpc] [mbpo_betanll]` (default: all four). Every sweep is a plain harness multirun (JOBS jobs at once, default
 # 2: one per core; run the same command again to resume a stopped sweep), then benchmarks/plot.py.
 set -euo pipefail
 OUT=benchmarks/results/cpu_learning_sweeps
@@ -27,10 +27,16 @@ tdmpc() {  # TD-MPC (2022) tiny: ball_in_cup-catch, 8000 agent steps (session 6 
   python benchmarks/plot.py $OUT/tdmpc
 }
 
+mbpo_betanll() {  # MBPO tiny with beta-NLL (model_nll_beta 0.5, outside the paper; session 7): balance_sparse
+  python benchmarks/run.py -m seed=0,1,2 algo=mbpo env=dmc-cartpole-balance_sparse smooth=none,gaussian \
+    algo.model_nll_beta=0.5 steps=8000 $COMMON hydra.sweep.dir=$OUT/mbpo_betanll
+  python benchmarks/plot.py $OUT/mbpo_betanll
+}
+
 # Session 6 ran `tdmpc2` with JOBS=1 beside other jobs, and a second process for seed 2 in reverse order
 # into the same sweep dir (each run dir is locked by the process training it, so the two never
 # train the same run; the first to reach a run the other holds stops):
 #   python benchmarks/run.py -m seed=2 algo=tdmpc2 env=dmc-cartpole-balance,dmc-ball_in_cup-catch,dmc-cartpole-balance_sparse \
 #     smooth=gaussian,none steps=8000 $COMMON hydra.sweep.dir=$OUT/tdmpc2
 
-for what in ${@:-tdmpc2 mbpo tdmpc}; do "$what"; done
+for what in ${@:-tdmpc2 mbpo tdmpc mbpo_betanll}; do "$what"; done
