@@ -27,8 +27,8 @@ tdmpc() {  # TD-MPC (2022) tiny: ball_in_cup-catch, 8000 agent steps (session 6 
   python benchmarks/plot.py $OUT/tdmpc
 }
 
-mbpo_betanll() {  # MBPO tiny with beta-NLL (model_nll_beta 0.5, outside the paper; session 7): balance_sparse
-  python benchmarks/run.py -m seed=0,1,2 algo=mbpo env=dmc-cartpole-balance_sparse smooth=none,gaussian \
+mbpo_betanll() {  # MBPO tiny with beta-NLL (model_nll_beta 0.5, outside the paper; session 7): two sparse tasks, the dense control
+  python benchmarks/run.py -m seed=0,1,2 algo=mbpo env=dmc-cartpole-balance_sparse,dmc-ball_in_cup-catch,dmc-cartpole-balance smooth=none,gaussian \
     algo.model_nll_beta=0.5 steps=8000 $COMMON hydra.sweep.dir=$OUT/mbpo_betanll
   python benchmarks/plot.py $OUT/mbpo_betanll
 }

@@ -59,3 +59,38 @@ python benchmarks/reward_prediction.py summarize $OUT
 nice python benchmarks/reward_prediction.py -m algo=dreamer env=$ENV smooth=uniform,ema seed=0 \
     $COMMON updates=2000 hydra.sweep.dir=$OUT/${ENV}_dreamer_updates2000_uniform_ema hydra.launcher.n_jobs=1
 python benchmarks/reward_prediction.py summarize $OUT
+
+# ---- session 7 ----
+# The dense control (dmc-cartpole-balance: "events" = agent steps with reward >= 1 = 0.5 x action
+# repeat, envs/dmc.py), every backend: TD-MPC2 and DreamerV3 (seed 0) at 2000 updates, TD-MPC and MBPO at 300
+DENSE=dmc-cartpole-balance
+nice python benchmarks/reward_prediction.py algo=tdmpc2 env=$DENSE smooth=none $COMMON updates=1 plot=false \
+    hydra.run.dir=runs/rp_cache/warm_dense
+nice python benchmarks/reward_prediction.py -m algo=tdmpc2 env=$DENSE smooth=none,gaussian seed=0,1,2 \
+    $COMMON updates=2000 hydra.sweep.dir=$OUT/${DENSE}_tdmpc2_updates2000 hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=tdmpc,mbpo env=$DENSE smooth=none,gaussian seed=0,1,2 \
+    $COMMON hydra.sweep.dir=$OUT/${DENSE}_tdmpc_mbpo hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=dreamer env=$DENSE smooth=none,gaussian seed=0 \
+    $COMMON updates=2000 hydra.sweep.dir=$OUT/${DENSE}_dreamer_updates2000 hydra.launcher.n_jobs=1
+
+# MBPO's zero rate: the ensemble's loss variants on the same data (prints; output in mbpo_nll_diagnosis/output.txt)
+nice python $OUT/mbpo_nll_diagnosis/diagnose.py
+# MBPO with beta-NLL (model_nll_beta 0.5 and 1.0; outside the paper), balance_sparse, 3 seeds
+nice python benchmarks/reward_prediction.py -m algo=mbpo env=$ENV smooth=none,gaussian seed=0,1,2 \
+    algo.model_nll_beta=0.5,1.0 $COMMON hydra.sweep.dir=$OUT/${ENV}_mbpo_betanll hydra.launcher.n_jobs=1
+
+# Hand (state) with the best data this CPU has: the 64 complete episodes of the TD-MPC2 tiny hand run of
+# ../mbpo_hand_demos/README.md (19408 agent steps; 3 goals in all: episodes 42 (step 127), 47 (step 1)
+# and 58 (step 113) of the 64, so the 8 held-out episodes hold ONE event). The run dir is outside
+# the repository (/work/runs_mbpo/tdmpc2_hand: its replay is not committed); the command that
+# makes it is in ../mbpo_hand_demos/README.md.
+HAND="data=/work/runs_mbpo/tdmpc2_hand episodes=64 heldout=8"
+nice python benchmarks/reward_prediction.py -m algo=tdmpc2 env=hand smooth=none,gaussian seed=0,1,2 $HAND \
+    updates=2000 hydra.sweep.dir=$OUT/hand_tdmpc2run_tdmpc2 hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=mbpo env=hand smooth=none,gaussian seed=0,1,2 \
+    algo.model_nll_beta=0.0,0.5 $HAND updates=300 hydra.sweep.dir=$OUT/hand_tdmpc2run_mbpo hydra.launcher.n_jobs=1
+
+# DreamerV3 uniform and EMA, seeds 1 and 2 (2000 updates)
+nice python benchmarks/reward_prediction.py -m algo=dreamer env=$ENV smooth=uniform,ema seed=1,2 \
+    $COMMON updates=2000 hydra.sweep.dir=$OUT/${ENV}_dreamer_updates2000_uniform_ema_seeds12 hydra.launcher.n_jobs=1
+python benchmarks/reward_prediction.py summarize $OUT

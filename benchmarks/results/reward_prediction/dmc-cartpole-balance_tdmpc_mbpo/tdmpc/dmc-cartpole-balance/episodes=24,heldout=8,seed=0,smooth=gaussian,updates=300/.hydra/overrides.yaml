@@ -1,0 +1,8 @@
+- algo=tdmpc
+- env=dmc-cartpole-balance
+- smooth=gaussian
+- seed=0
+- episodes=24
+- heldout=8
+- updates=300
+- data_cache=runs/rp_cache
