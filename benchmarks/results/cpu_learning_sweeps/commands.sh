@@ -40,3 +40,4 @@ mbpo_betanll() {  # MBPO tiny with beta-NLL (model_nll_beta 0.5, outside the pap
 #     smooth=gaussian,none steps=8000 $COMMON hydra.sweep.dir=$OUT/tdmpc2
 
 for what in ${@:-tdmpc2 mbpo tdmpc mbpo_betanll}; do "$what"; done
+python benchmarks/plot.py $OUT  # every sweep together: plots/ (final_scores.md, learning_curves.png, ...)

@@ -6,7 +6,7 @@ hydra:
     subdir: ${algo.name}/${env.name}/${hydra:job.override_dirname}
   launcher:
     _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
-    n_jobs: 2
+    n_jobs: 1
     backend: null
     prefer: processes
     require: null
@@ -121,13 +121,13 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.launcher.n_jobs=2
+    - hydra.launcher.n_jobs=1
     - hydra.sweep.dir=benchmarks/results/cpu_learning_sweeps/mbpo_betanll
     - hydra.mode=MULTIRUN
     task:
     - seed=0,1,2
     - algo=mbpo
-    - env=dmc-cartpole-balance_sparse
+    - env=dmc-cartpole-balance_sparse,dmc-ball_in_cup-catch,dmc-cartpole-balance
     - smooth=none,gaussian
     - algo.model_nll_beta=0.5
     - steps=8000

@@ -6,7 +6,7 @@ hydra:
     subdir: ${algo.name}/${env.name}/${hydra:job.override_dirname}
   launcher:
     _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
-    n_jobs: 2
+    n_jobs: 1
     backend: null
     prefer: processes
     require: null
@@ -121,7 +121,7 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.launcher.n_jobs=2
+    - hydra.launcher.n_jobs=1
     - hydra.sweep.dir=benchmarks/results/cpu_learning_sweeps/mbpo_betanll
     - hydra.mode=MULTIRUN
     task:
@@ -140,8 +140,8 @@ hydra:
     name: run
     chdir: false
     override_dirname: algo.model_nll_beta=0.5,eval_every=2000,seed=2,smooth=gaussian
-    id: run_5
-    num: 5
+    id: run_13
+    num: 13
     config_name: config
     env_set: {}
     env_copy: []

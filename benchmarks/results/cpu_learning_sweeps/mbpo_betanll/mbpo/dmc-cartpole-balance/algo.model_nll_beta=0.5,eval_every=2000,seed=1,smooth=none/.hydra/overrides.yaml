@@ -1,0 +1,11 @@
+- seed=1
+- algo=mbpo
+- env=dmc-cartpole-balance
+- smooth=none
+- algo.model_nll_beta=0.5
+- steps=8000
+- eval_every=2000
+- eval_episodes=2
+- logger=csv
+- progress=False
+- plot=False
