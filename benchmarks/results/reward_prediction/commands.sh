@@ -90,7 +90,7 @@ nice python benchmarks/reward_prediction.py -m algo=tdmpc2 env=hand smooth=none,
 nice python benchmarks/reward_prediction.py -m algo=mbpo env=hand smooth=none,gaussian seed=0,1,2 \
     algo.model_nll_beta=0.0,0.5 $HAND updates=300 hydra.sweep.dir=$OUT/hand_tdmpc2run_mbpo hydra.launcher.n_jobs=1
 
-# DreamerV3 uniform and EMA, seed 1 (2000 updates; seed 2 did not fit session 7)
-nice python benchmarks/reward_prediction.py -m algo=dreamer env=$ENV smooth=uniform,ema seed=1 \
+# DreamerV3 uniform and EMA, seeds 1 and 2 (2000 updates)
+nice python benchmarks/reward_prediction.py -m algo=dreamer env=$ENV smooth=uniform,ema seed=1,2 \
     $COMMON updates=2000 hydra.sweep.dir=$OUT/${ENV}_dreamer_updates2000_uniform_ema_seeds12 hydra.launcher.n_jobs=1
 python benchmarks/reward_prediction.py summarize $OUT
