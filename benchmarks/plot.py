@@ -175,6 +175,15 @@ def _flat_config(cfg: DictConfig) -> dict[str, str]:
     return {k: v for k, v in out.items() if k.split(".")[0] not in NOT_SETTINGS}
 
 
+def differing_settings(flats: list[dict[str, str]]) -> list[str]:
+    """For flat configs (:func:`_flat_config`) of runs that belong together, each one's
+    ``"key=value, ..."`` of the keys whose values are not the same in all of them (``<unset>``
+    where a run lacks the key); ``""`` where none differ."""
+    keys = sorted({k for f in flats for k in f})
+    varying = [k for k in keys if len({f.get(k, "<unset>") for f in flats}) > 1]
+    return [", ".join(f"{k}={f.get(k, '<unset>')}" for k in varying) for f in flats]
+
+
 def _methods(runs: list[Run]) -> dict[str, list[Run]]:
     """Lines of a figure: label -> runs that differ only in the seed (and :data:`NOT_SETTINGS`).
 
@@ -189,11 +198,7 @@ def _methods(runs: list[Run]) -> dict[str, list[Run]]:
         by_label.setdefault((method_label(r.cfg), str(OmegaConf.select(r.cfg, "env.name"))), []).append(r)
     out: dict[str, list[Run]] = {}
     for (label, _env), group in by_label.items():
-        flats = [_flat_config(r.cfg) for r in group]
-        keys = sorted({k for f in flats for k in f})
-        varying = [k for k in keys if len({f.get(k, "<unset>") for f in flats}) > 1]
-        for r, f in zip(group, flats):
-            extra = ", ".join(f"{k}={f.get(k, '<unset>')}" for k in varying)
+        for r, extra in zip(group, differing_settings([_flat_config(r.cfg) for r in group])):
             out.setdefault(f"{label} [{extra}]" if extra else label, []).append(r)
     # per algorithm: the baseline first, then its smoothed variants
     return dict(sorted(out.items(), key=lambda kv: (str(kv[1][0].cfg.algo.name), kv[1][0].kernel != "none", kv[0])))

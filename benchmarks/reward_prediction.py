@@ -467,12 +467,10 @@ def rows_by_run(run_dirs) -> list[dict]:
     for i, r in enumerate(out):
         groups.setdefault(_group_key(r), []).append(i)
     for idx in groups.values():
-        keys = sorted({k for i in idx for k in flats[i]})
-        varying = [k for k in keys if len({flats[i].get(k, "<unset>") for i in idx}) > 1]
-        for i in idx:
-            out[i]["settings"] = ", ".join(f"{k}={flats[i].get(k, '<unset>')}" for k in varying)
-            if out[i]["settings"]:
-                out[i]["method"] = f"{out[i]['method']} [{out[i]['settings']}]"
+        for i, extra in zip(idx, plot.differing_settings([flats[i] for i in idx])):
+            out[i]["settings"] = extra
+            if extra:
+                out[i]["method"] = f"{out[i]['method']} [{extra}]"
     return out
 
 
