@@ -14,7 +14,9 @@ config groups ``algo=``, ``env=``, ``smooth=``, ``seed=``):
    ``wrap_env``), as the training loop builds it.
 2. Episodes (``episodes`` whole episodes): ``data=random`` steps the env with uniform random
    actions through the loop's :class:`~dreamsmooth.backends.common.collect.EnvStepper`
-   (env seed ``data_seed``, so every seed and kernel sees the same episodes);
+   (env seed ``data_seed``, so every seed and kernel sees the same episodes); ``data=scripted``
+   steps it with the env's scripted controller instead (:func:`dreamsmooth.envs.scripted_policy`:
+   RoboDesk's, with exploration noise ``script_noise``);
    ``data=<run dir>`` takes the newest complete episodes of that run's checkpointed replay
    (:func:`~dreamsmooth.backends.common.replay_log.load_run`), with their raw rewards.
    The last ``heldout`` episodes are held out. ``data_cache=<dir>`` keeps the random episodes
@@ -165,44 +167,59 @@ def split_episodes(entries) -> list:
     return out
 
 
-def random_episodes(env, agent, obs_keys, smoother, n: int, chunk: int = 200, max_steps: int = 10_000_000) -> list:
-    """``n`` complete episodes of uniform random actions on ``env`` (the loop's stepper, its
-    ``random_policy`` path), in the replay layout."""
+def collected_episodes(env, agent, obs_keys, smoother, n: int, policy=None, chunk: int = 200,
+                       max_steps: int = 10_000_000) -> list:
+    """``n`` complete episodes on ``env`` through the loop's stepper, in the replay layout: uniform
+    random actions (``policy=None``, the stepper's ``random_policy`` path) or the actions of
+    ``policy`` (an object with the agents' ``act`` / ``initial_state``, e.g. a scripted controller)."""
     import torch
 
     from dreamsmooth.backends.common.collect import EnvStepper
 
-    stepper = EnvStepper([env], agent, obs_keys, smoother)
+    stepper = EnvStepper([env], agent if policy is None else policy, obs_keys, smoother)
     entries, finished, steps = [], 0, 0
     while finished < n:
         if steps >= max_steps:
-            raise RuntimeError(f"random play finished only {finished} of episodes={n} episodes in {steps} steps")
-        chunks, done = stepper.collect(chunk, random_policy=True)
+            raise RuntimeError(f"the behaviour policy finished only {finished} of episodes={n} episodes in {steps} steps")
+        chunks, done = stepper.collect(chunk, random_policy=policy is None)
         entries.extend(chunks)
         finished += len(done)
         steps += chunk
     return split_episodes(torch.cat(entries))[:n]
 
 
-def cached_random_episodes(cache_dir, env, agent, obs_keys, smoother, cfg) -> list:
-    """:func:`random_episodes`, kept in ``cache_dir`` (``None``: no cache) as one file per env
-    name and options, ``data_seed``, ``episodes``, observation keys and action spec, so that the
-    runs of a sweep collect the same episodes once. Random episodes do not depend on the kernel
-    (the stepper stores raw rewards), the seed or the backend beyond its ``wrap_env`` (the action
-    spec is in the key)."""
+def behaviour_policy(cfg):
+    """``None`` for ``data=random``; the env's scripted controller for ``data=scripted``
+    (:func:`dreamsmooth.envs.scripted_policy`, exploration noise ``script_noise``, seeded by ``data_seed``)."""
+    if str(cfg.data) == "random":
+        return None
+    from dreamsmooth.envs import scripted_policy
+
+    return scripted_policy(str(cfg.env.name), noise=float(cfg.script_noise), seed=int(cfg.data_seed))
+
+
+def cached_episodes(cache_dir, env, agent, obs_keys, smoother, cfg) -> list:
+    """:func:`collected_episodes` of ``data=random`` or ``data=scripted``, kept in ``cache_dir``
+    (``None``: no cache) as one file per data source (and ``script_noise``), env name and options,
+    ``data_seed``, ``episodes``, observation keys and action spec, so that the runs of a sweep
+    collect the same episodes once. The episodes do not depend on the kernel (the stepper stores
+    raw rewards), the seed or the backend beyond its ``wrap_env`` (the action spec is in the key)."""
     import hashlib
 
     import torch
 
-    n = int(cfg.episodes)
+    n, policy = int(cfg.episodes), behaviour_policy(cfg)
     if cache_dir is None:
-        return random_episodes(env, agent, obs_keys, smoother, n)
+        return collected_episodes(env, agent, obs_keys, smoother, n, policy)
+    source = "random" if policy is None else ("scripted", float(cfg.script_noise))
     ident = repr((str(cfg.env.name), sorted(dict(cfg.env.get("options") or {}).items()), int(cfg.data_seed), n,
                   list(obs_keys), repr(env.full_action_spec[env.action_key])))
+    if policy is not None:  # random-data keys stay as they were, so existing caches still match
+        ident = repr((source, ident))
     path = pathlib.Path(cache_dir) / f"{cfg.env.name}_{hashlib.sha256(ident.encode()).hexdigest()[:16]}.pt"
     if path.exists():
         return torch.load(path, weights_only=False)
-    episodes = random_episodes(env, agent, obs_keys, smoother, n)
+    episodes = collected_episodes(env, agent, obs_keys, smoother, n, policy)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(f".tmp{id(episodes)}")
     torch.save(episodes, tmp)
@@ -221,7 +238,7 @@ def run_episodes(source_dir, n: int) -> list:
 
     source_dir = pathlib.Path(source_dir)
     if not checkpoint.exists(source_dir):
-        raise ValueError(f"data={source_dir}: no checkpoint there; data must be 'random' or a run dir of "
+        raise ValueError(f"data={source_dir}: no checkpoint there; data must be 'random', 'scripted' or a run dir of "
                          "benchmarks/run.py holding a checkpoint")
     capacity = int(checkpoint.load(source_dir)["capacity"])
     rb = ReplayBuffer(storage=LazyTensorStorage(capacity))
@@ -323,8 +340,10 @@ def study(cfg, run_dir) -> list[dict]:
     env = getattr(agent, "wrap_env", lambda e: e)(env)
     spec = agent.spec
     seed_everything(int(cfg.data_seed))  # random actions: the same episodes for every seed
-    if data == "random":
-        episodes = cached_random_episodes(cfg.get("data_cache"), env, agent, spec.obs_keys, smoother, cfg)
+    if data in ("random", "scripted"):
+        episodes = cached_episodes(cfg.get("data_cache"), env, agent, spec.obs_keys, smoother, cfg)
+        if data == "scripted":
+            check_actions(env, episodes)
     else:
         episodes = run_episodes(data, int(cfg.episodes))
         check_actions(env, episodes)

@@ -38,7 +38,15 @@ from .common import (  # noqa: E402
     ThresholdRewardSource,
     UnknownEnvironmentError,
 )
-from .registry import family, make, names, paper_smoothing, reward_sources, task_metrics  # noqa: E402
+from .registry import (  # noqa: E402
+    family,
+    make,
+    names,
+    paper_smoothing,
+    reward_sources,
+    scripted_policy,
+    task_metrics,
+)
 from .rendering import FAST_RENDER_DOC, apply_fast_render, gl_backend  # noqa: E402
 
 __all__ = [
@@ -47,6 +55,7 @@ __all__ = [
     "reward_sources",
     "task_metrics",
     "paper_smoothing",
+    "scripted_policy",
     "family",
     "MissingDependencyError",
     "UnknownEnvironmentError",

@@ -89,6 +89,21 @@ def paper_smoothing(name: str, kernel: str) -> dict[str, object]:
     return params
 
 
+#: Scripted behaviour policies, by env name (the state observation they read): module, class.
+_SCRIPTED = {"robodesk": ("robodesk_scripted", "ScriptedDeskPolicy")}
+
+
+def scripted_policy(name: str, **options):
+    """A scripted controller for env ``name`` with the agents' ``act`` / ``initial_state``
+    protocol (the data of ``benchmarks/reward_prediction.py data=scripted``); ``options`` go to
+    its constructor (e.g. ``noise``). A ``ValueError`` names the envs that have one."""
+    family(name)  # an unknown name raises UnknownEnvironmentError
+    if name not in _SCRIPTED:
+        raise ValueError(f"env: no scripted policy for {name!r}; envs with one: {', '.join(sorted(_SCRIPTED))}")
+    module, cls = _SCRIPTED[name]
+    return getattr(importlib.import_module(f"{__package__}.{module}"), cls)(**options)
+
+
 def names() -> list[str]:
     """Every registered name (DMC, Atari and Meta-World list their standard sets;
     ``make`` also accepts any other suite task / ALE game / Meta-World v3 task)."""

@@ -374,7 +374,9 @@ def test_observe_equals_the_step_by_step_filter(arch):
             torch.testing.assert_close(got[k], want[k], rtol=1e-5, atol=1e-5)
         g_got = torch.autograd.grad(got["prior_logits"].square().sum(), embed)[0]
         g_want = torch.autograd.grad(want["prior_logits"].square().sum(), embed)[0]
-        torch.testing.assert_close(g_got, g_want, rtol=1e-5, atol=1e-6)
+        # float32 sums in another order (one batched prior vs one per step): on an AVX2-only CPU
+        # (AMD EPYC, MKL) one gradient element of 126 differed by 3.4e-6 (relative 5e-5)
+        torch.testing.assert_close(g_got, g_want, rtol=1e-4, atol=1e-5)
         assert g_got.abs().sum() > 0
     finally:
         rssm.sample = sample

@@ -113,3 +113,67 @@ def test_robodesk_pixels_default_render_upstream_size():
     td = env.rollout(3)
     assert td["next", "pixels"].float().std() > 10
     assert td["next", "observation"].shape == (3, 76)
+
+
+def test_scripted_policy_reads_the_state_layout_and_robodesks_own_success_test():
+    from dreamsmooth.envs.robodesk_scripted import EE, FLAT_BLOCK, UPRIGHT_BLOCK, current_task
+
+    env = make("robodesk", seed=1)
+    td = env.reset()
+    obs = td["observation"].numpy()
+    desk = env.base_env._env.desk
+    ph = desk.physics
+    # the slices are the physics' own positions (independent of the observation code)
+    assert obs[EE] == pytest.approx(ph.named.data.site_xpos["end_effector"], abs=1e-6)
+    assert obs[FLAT_BLOCK] == pytest.approx(ph.named.data.xpos["flat_block"], abs=1e-6)
+    assert obs[UPRIGHT_BLOCK] == pytest.approx(ph.named.data.xpos["upright_block"], abs=1e-6)
+    assert current_task(obs) == 0
+    # the flat block inside the bin: RoboDesk's own success test and current_task agree
+    ph.named.data.qpos["flat_block"][:3] = [0.4, 0.5, 0.15]
+    ph.forward()
+    td = _step(env, td)
+    assert desk._get_task_reward("flat_block_in_bin", "success") == 1  # noqa: SLF001
+    assert current_task(td["observation"].numpy()) == 1
+    ph.named.data.qpos["upright_block"][:3] = [-0.8, 0.3, 0.3]
+    ph.forward()
+    assert current_task(_step(env, td)["observation"].numpy()) == 2
+
+
+def test_scripted_policy_puts_the_flat_block_in_the_bin():
+    from dreamsmooth.envs import scripted_policy
+
+    env = make("robodesk", seed=0)
+    policy = scripted_policy("robodesk", noise=0.0)
+    state = policy.initial_state(1)
+    td = env.reset()
+    # a defined start: the flat block 0.3 m right of centre, the upright block out of the way
+    ph = env.base_env._env.desk.physics
+    ph.named.data.qpos["flat_block"][:2] = [0.30, 0.66]
+    ph.named.data.qpos["upright_block"][:2] = [-0.30, 0.85]
+    ph.forward()
+    td = _step(env, td)
+    first = True
+    for t in range(env.max_episode_steps - 1):
+        obs = {"observation": td["observation"].unsqueeze(0), "is_init": torch.tensor([first])}
+        action, state = policy.act(obs, state, explore=False)
+        assert action.shape == (1, 5) and action.abs().max() <= 1
+        td["action"] = action[0]
+        nxt = env.step(td)["next"]
+        if nxt["reward_source"].item() == 1:
+            break
+        td, first = nxt, False
+    else:
+        pytest.fail("the scripted controller did not put the flat block in the bin within an episode")
+    assert nxt["reward"].item() > TASK_BONUS
+
+
+def test_scripted_policy_bad_input_names_the_problem():
+    from dreamsmooth.envs import scripted_policy
+    from dreamsmooth.envs.robodesk_scripted import ScriptedDeskPolicy
+
+    with pytest.raises(ValueError, match="no scripted policy for 'hand'; envs with one: robodesk"):
+        scripted_policy("hand")
+    with pytest.raises(ValueError, match="noise must be >= 0"):
+        ScriptedDeskPolicy(noise=-1.0)
+    with pytest.raises(ValueError, match=r"state observation \[n, 76\]"):
+        ScriptedDeskPolicy().act({"observation": torch.zeros(1, 10)}, ScriptedDeskPolicy().initial_state(1))

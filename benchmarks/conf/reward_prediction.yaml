@@ -8,7 +8,8 @@ defaults:
   - _self_
 
 seed: 0                 # model initialisation and replay sampling
-data: random            # "random" (uniform random actions) or the path of an earlier run dir of run.py
+data: random            # "random" (uniform random actions), "scripted" (the env's scripted controller) or the path of an earlier run dir of run.py
+script_noise: 0.3       # data=scripted: std of the Gaussian noise added to the controller's actions (action units)
 data_seed: 0            # env seed of the random episodes: the same episodes for every seed and kernel
 data_cache: null        # a directory: random episodes are stored there once and reused by the other runs
 episodes: 24            # episodes collected (random) or taken from the run's replay (the newest complete ones)

@@ -93,4 +93,18 @@ nice python benchmarks/reward_prediction.py -m algo=mbpo env=hand smooth=none,ga
 # DreamerV3 uniform and EMA, seeds 1 and 2 (2000 updates)
 nice python benchmarks/reward_prediction.py -m algo=dreamer env=$ENV smooth=uniform,ema seed=1,2 \
     $COMMON updates=2000 hydra.sweep.dir=$OUT/${ENV}_dreamer_updates2000_uniform_ema_seeds12 hydra.launcher.n_jobs=1
+
+# --- session 8: RoboDesk (state) with scripted demonstrations (envs/robodesk_scripted.py:
+# data=scripted, exploration noise 0.3). 60 episodes collected once into the cache (20 held out).
+RD="data=scripted episodes=60 heldout=20 data_cache=runs/rp_cache"
+nice python benchmarks/reward_prediction.py algo=tdmpc2 env=robodesk smooth=none $RD updates=1 plot=false \
+    hydra.run.dir=runs/rp_cache/warm_robodesk
+nice python benchmarks/reward_prediction.py -m algo=mbpo env=robodesk smooth=none,gaussian seed=0,1,2 \
+    algo.model_nll_beta=0.0,0.5 $RD updates=300 hydra.sweep.dir=$OUT/robodesk_scripted_mbpo hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=tdmpc env=robodesk smooth=none,gaussian seed=0,1,2 \
+    $RD updates=300 hydra.sweep.dir=$OUT/robodesk_scripted_tdmpc hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=tdmpc2 env=robodesk smooth=none,gaussian seed=0,1,2 \
+    $RD updates=2000 hydra.sweep.dir=$OUT/robodesk_scripted_tdmpc2 hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=dreamer env=robodesk smooth=none,gaussian seed=0 \
+    $RD updates=2000 hydra.sweep.dir=$OUT/robodesk_scripted_dreamer hydra.launcher.n_jobs=1
 python benchmarks/reward_prediction.py summarize $OUT
