@@ -228,3 +228,40 @@ def test_ema_alpha_auto_is_the_papers_value_for_the_env(tmp_path):
     assert cfg.smooth.alpha == "auto"
     rp.study(cfg, tmp_path)
     assert OmegaConf.load(tmp_path / "config.yaml").smooth.alpha == 0.33
+
+
+def test_scripted_data_comes_from_the_envs_controller_and_has_its_own_cache_entry(tmp_path):
+    pytest.importorskip("robodesk")
+    from dreamsmooth.backends.common.replay import RESET_KEY
+    from dreamsmooth.envs.robodesk_scripted import ScriptedDeskPolicy
+
+    cfg = make_cfg("algo=mbpo", "env=robodesk", "data=scripted", "script_noise=0.0", "episodes=1", *SMALL_MBPO)
+    policy = rp.behaviour_policy(cfg)
+    assert isinstance(policy, ScriptedDeskPolicy) and policy.noise == 0.0
+    assert rp.behaviour_policy(make_cfg("algo=mbpo", "env=robodesk", "episodes=1")) is None  # data=random
+    from dreamsmooth.backends.common.loop import make_env
+
+    env = make_env("robodesk", {}, 0)
+    from dreamsmooth.backends import registry
+
+    agent = registry.build_agent("mbpo", cfg, env, torch.device("cpu"))
+    from dreamsmooth import RewardSmoother
+
+    (ep,) = rp.cached_episodes(tmp_path, env, agent, ["observation"], RewardSmoother("none"), cfg)
+    assert len(ep) == 301 and bool(ep.get(RESET_KEY)[0]) and bool(ep.get(("next", "truncated"))[-1])
+    # the controller's noise-free actions, replayed on the stored observations (an independent replay of
+    # the same deterministic policy), are the stored actions
+    obs = ep.get(("next", "observation"))
+    state, first = policy.initial_state(1), True
+    for t in range(1, 20):
+        want, state = policy.act({"observation": obs[t - 1][None], "is_init": torch.tensor([first])}, state, False)
+        first = False
+        assert torch.allclose(ep.get("action")[t], want[0])
+    # random data for the same env and seed is another cache file
+    files = sorted(tmp_path.glob("robodesk_*.pt"))
+    assert len(files) == 1
+    rp.cached_episodes(tmp_path, env, agent, ["observation"], RewardSmoother("none"),
+                       make_cfg("algo=mbpo", "env=robodesk", "episodes=1", *SMALL_MBPO))
+    assert len(sorted(tmp_path.glob("robodesk_*.pt"))) == 2
+    with pytest.raises(ValueError, match="no scripted policy for 'spike'"):
+        rp.behaviour_policy(make_cfg("algo=mbpo", "env=spike", "data=scripted"))
