@@ -107,4 +107,8 @@ nice python benchmarks/reward_prediction.py -m algo=tdmpc2 env=robodesk smooth=n
     $RD updates=2000 hydra.sweep.dir=$OUT/robodesk_scripted_tdmpc2 hydra.launcher.n_jobs=1
 nice python benchmarks/reward_prediction.py -m algo=dreamer env=robodesk smooth=none,gaussian seed=0 \
     $RD updates=2000 hydra.sweep.dir=$OUT/robodesk_scripted_dreamer hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=dreamer env=robodesk smooth=none,gaussian seed=1 \
+    $RD updates=2000 hydra.sweep.dir=$OUT/robodesk_scripted_dreamer_seed1 hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=dreamer env=robodesk smooth=none,gaussian seed=2 \
+    $RD updates=2000 hydra.sweep.dir=$OUT/robodesk_scripted_dreamer_seed2 hydra.launcher.n_jobs=2
 python benchmarks/reward_prediction.py summarize $OUT
