@@ -211,11 +211,10 @@ def cached_episodes(cache_dir, env, agent, obs_keys, smoother, cfg) -> list:
     n, policy = int(cfg.episodes), behaviour_policy(cfg)
     if cache_dir is None:
         return collected_episodes(env, agent, obs_keys, smoother, n, policy)
-    source = "random" if policy is None else ("scripted", float(cfg.script_noise))
     ident = repr((str(cfg.env.name), sorted(dict(cfg.env.get("options") or {}).items()), int(cfg.data_seed), n,
                   list(obs_keys), repr(env.full_action_spec[env.action_key])))
     if policy is not None:  # random-data keys stay as they were, so existing caches still match
-        ident = repr((source, ident))
+        ident = repr((("scripted", float(cfg.script_noise)), ident))
     path = pathlib.Path(cache_dir) / f"{cfg.env.name}_{hashlib.sha256(ident.encode()).hexdigest()[:16]}.pt"
     if path.exists():
         return torch.load(path, weights_only=False)
@@ -342,10 +341,9 @@ def study(cfg, run_dir) -> list[dict]:
     seed_everything(int(cfg.data_seed))  # random actions: the same episodes for every seed
     if data in ("random", "scripted"):
         episodes = cached_episodes(cfg.get("data_cache"), env, agent, spec.obs_keys, smoother, cfg)
-        if data == "scripted":
-            check_actions(env, episodes)
     else:
         episodes = run_episodes(data, int(cfg.episodes))
+    if data != "random":  # actions not drawn from this env's own spec
         check_actions(env, episodes)
     train_eps, test_eps = episodes[: -int(cfg.heldout)], episodes[-int(cfg.heldout):]
     t_data = time.perf_counter() - t0

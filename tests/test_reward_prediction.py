@@ -232,6 +232,9 @@ def test_ema_alpha_auto_is_the_papers_value_for_the_env(tmp_path):
 
 def test_scripted_data_comes_from_the_envs_controller_and_has_its_own_cache_entry(tmp_path):
     pytest.importorskip("robodesk")
+    from dreamsmooth import RewardSmoother
+    from dreamsmooth.backends import registry
+    from dreamsmooth.backends.common.loop import make_env
     from dreamsmooth.backends.common.replay import RESET_KEY
     from dreamsmooth.envs.robodesk_scripted import ScriptedDeskPolicy
 
@@ -239,14 +242,8 @@ def test_scripted_data_comes_from_the_envs_controller_and_has_its_own_cache_entr
     policy = rp.behaviour_policy(cfg)
     assert isinstance(policy, ScriptedDeskPolicy) and policy.noise == 0.0
     assert rp.behaviour_policy(make_cfg("algo=mbpo", "env=robodesk", "episodes=1")) is None  # data=random
-    from dreamsmooth.backends.common.loop import make_env
-
     env = make_env("robodesk", {}, 0)
-    from dreamsmooth.backends import registry
-
     agent = registry.build_agent("mbpo", cfg, env, torch.device("cpu"))
-    from dreamsmooth import RewardSmoother
-
     (ep,) = rp.cached_episodes(tmp_path, env, agent, ["observation"], RewardSmoother("none"), cfg)
     assert len(ep) == 301 and bool(ep.get(RESET_KEY)[0]) and bool(ep.get(("next", "truncated"))[-1])
     # the controller's noise-free actions, replayed on the stored observations (an independent replay of
