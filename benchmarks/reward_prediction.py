@@ -564,7 +564,8 @@ def plot_rates(rows: list[dict], out_dir) -> list[pathlib.Path]:
         ax.legend(fontsize="x-small")
     fig.suptitle("Sparse rewards predicted at the event step (predicted > 0.5 x target); bars: median, points: seeds",
                  fontsize="small")
-    fig.tight_layout()
+    # Leave the top 0.45 inch to the suptitle: tight_layout alone lets it overlap the first row's titles.
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.45 / fig.get_figheight()))
     out_dir.mkdir(parents=True, exist_ok=True)
     files = [out_dir / "reward_prediction_rates.png", out_dir / "reward_prediction_rates.pdf"]
     for f in files:

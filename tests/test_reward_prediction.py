@@ -262,3 +262,21 @@ def test_scripted_data_comes_from_the_envs_controller_and_has_its_own_cache_entr
     assert len(sorted(tmp_path.glob("robodesk_*.pt"))) == 2
     with pytest.raises(ValueError, match="no scripted policy for 'spike'"):
         rp.behaviour_policy(make_cfg("algo=mbpo", "env=spike", "data=scripted"))
+
+
+def test_event_ratio_is_the_median_over_event_steps_of_predicted_over_target(tmp_path):
+    import importlib.util
+
+    path = BENCH / "results" / "reward_prediction" / "event_ratio.py"
+    spec = importlib.util.spec_from_file_location("event_ratio", path)
+    event_ratio = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(event_ratio)
+    # Two episodes; events (source > 0) at targets 4, 10 and 2 with predictions 1, 5 and 2:
+    # ratios 0.25, 0.5, 1.0 -> median 0.5. Non-event steps (and their large errors) must not count.
+    np.savez(tmp_path / "heldout_rewards.npz",
+             target_0=np.array([0.0, 4.0, 0.0]), predicted_0=np.array([9.0, 1.0, -3.0]),
+             source_0=np.array([0, 1, 0]),
+             target_1=np.array([10.0, 2.0]), predicted_1=np.array([5.0, 2.0]), source_1=np.array([1, 2]))
+    assert event_ratio.run_ratio(tmp_path / "heldout_rewards.npz") == pytest.approx(0.5)
+    np.savez(tmp_path / "none.npz", target_0=np.zeros(3), predicted_0=np.ones(3), source_0=np.zeros(3, int))
+    assert math.isnan(event_ratio.run_ratio(tmp_path / "none.npz"))

@@ -1,0 +1,60 @@
+"""Median predicted / target reward at the held-out event steps, per study run and over seeds.
+
+    python benchmarks/results/reward_prediction/event_ratio.py RUN_DIR_OR_SWEEP_DIR [...]
+
+Reads each run's ``heldout_rewards.npz`` (written by ``benchmarks/reward_prediction.py``: per held-out
+episode ``target_i``, ``predicted_i``, ``source_i``, arrays ``[T]``; target is the raw reward for
+``smooth=none`` and the smoothed one otherwise) and prints, per run, the median over event steps
+(``source > 0``) of predicted / target, then per (algo, env, smooth, updates) the median and
+[min, max] over runs. This is how far below the rate's 0.5 threshold an unconverged head is; the
+rate itself is in ``rates.csv``.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+
+import numpy as np
+import yaml
+
+
+def run_ratio(npz_path: pathlib.Path) -> float:
+    """Median over the run's event steps of predicted / target (NaN when it has no events)."""
+    data = np.load(npz_path)
+    ratios = []
+    for key in data.files:
+        if not key.startswith("target_"):
+            continue
+        i = key.split("_", 1)[1]
+        target, predicted, source = data[f"target_{i}"], data[f"predicted_{i}"], data[f"source_{i}"]
+        event = (source > 0) & (np.abs(target) > 0)
+        ratios.extend((predicted[event] / target[event]).tolist())
+    return float(np.median(ratios)) if ratios else float("nan")
+
+
+def main(paths: list[str]) -> None:
+    if not paths:
+        raise SystemExit(__doc__)
+    groups: dict[tuple, list[tuple[int, float]]] = {}
+    for root in paths:
+        for npz in sorted(pathlib.Path(root).rglob("heldout_rewards.npz")):
+            cfg = yaml.safe_load((npz.parent / "config.yaml").read_text())
+            algo = cfg["algo"]["name"]
+            if cfg["algo"].get("model_nll_beta") is not None:  # MBPO's loss variants are separate rows
+                algo += f" (model_nll_beta={cfg['algo']['model_nll_beta']})"
+            key = (algo, cfg["env"]["name"], cfg["smooth"]["kernel"], int(cfg["updates"]))
+            ratio = run_ratio(npz)
+            groups.setdefault(key, []).append((int(cfg["seed"]), ratio))
+            print(f"{npz.parent}: {ratio:.3f}")
+    print("\n| algo | env | smooth | updates | runs | predicted / target at events, median [min, max] | per seed |")
+    print("|---|---|---|---|---|---|---|")
+    for (algo, env, smooth, updates), runs in sorted(groups.items()):
+        vals = np.array([r for _, r in runs])
+        per_seed = ", ".join(f"{s}: {r:.2f}" for s, r in sorted(runs))
+        print(f"| {algo} | {env} | {smooth} | {updates} | {len(runs)} | {np.median(vals):.2f} "
+              f"[{vals.min():.2f}, {vals.max():.2f}] | {per_seed} |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
