@@ -1,0 +1,10 @@
+- seed=0
+- algo=tdmpc2
+- env=dmc-cartpole-swingup_sparse
+- smooth=gaussian
+- steps=20000
+- eval_every=2000
+- eval_episodes=2
+- logger=csv
+- progress=False
+- plot=False
