@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Issue 16 part 2: learning curves at CPU scale, smooth=none vs smooth=gaussian, 3 seeds, each
 # backend's tiny preset. From the repo root: `bash benchmarks/results/cpu_learning_sweeps/commands.sh
-# [tdmpc2] [mbpo] [tdmpc] [mbpo_betanll]` (default: all four). Every sweep is a plain harness multirun (JOBS jobs at once, default
+# [tdmpc2] [mbpo] [tdmpc] [mbpo_betanll] [tdmpc2_swingup_sparse] [tdmpc_balance]` (default: all six). Every sweep is a plain harness multirun (JOBS jobs at once, default
 # 2: one per core; run the same command again to resume a stopped sweep), then benchmarks/plot.py.
 set -euo pipefail
 OUT=benchmarks/results/cpu_learning_sweeps
@@ -33,11 +33,23 @@ mbpo_betanll() {  # MBPO tiny with beta-NLL (model_nll_beta 0.5, outside the pap
   python benchmarks/plot.py $OUT/mbpo_betanll
 }
 
+tdmpc2_swingup_sparse() {  # session 9: TD-MPC2 tiny on swingup_sparse, one seed, 20k agent steps (does it find the reward at all?)
+  python benchmarks/run.py -m seed=0 algo=tdmpc2 env=dmc-cartpole-swingup_sparse smooth=none,gaussian \
+    steps=20000 $COMMON hydra.sweep.dir=$OUT/tdmpc2_swingup_sparse
+  python benchmarks/plot.py $OUT/tdmpc2_swingup_sparse
+}
+
+tdmpc_balance() {  # session 9: TD-MPC (2022) tiny on the sparse balance task and the dense control, 8000 agent steps
+  python benchmarks/run.py -m seed=0,1,2 algo=tdmpc env=dmc-cartpole-balance_sparse,dmc-cartpole-balance smooth=none,gaussian \
+    steps=8000 $COMMON hydra.sweep.dir=$OUT/tdmpc_balance
+  python benchmarks/plot.py $OUT/tdmpc_balance
+}
+
 # Session 6 ran `tdmpc2` with JOBS=1 beside other jobs, and a second process for seed 2 in reverse order
 # into the same sweep dir (each run dir is locked by the process training it, so the two never
 # train the same run; the first to reach a run the other holds stops):
 #   python benchmarks/run.py -m seed=2 algo=tdmpc2 env=dmc-cartpole-balance,dmc-ball_in_cup-catch,dmc-cartpole-balance_sparse \
 #     smooth=gaussian,none steps=8000 $COMMON hydra.sweep.dir=$OUT/tdmpc2
 
-for what in ${@:-tdmpc2 mbpo tdmpc mbpo_betanll}; do "$what"; done
+for what in ${@:-tdmpc2 mbpo tdmpc mbpo_betanll tdmpc2_swingup_sparse tdmpc_balance}; do "$what"; done
 python benchmarks/plot.py $OUT  # every sweep together: plots/ (final_scores.md, learning_curves.png, ...)

@@ -111,4 +111,11 @@ nice python benchmarks/reward_prediction.py -m algo=dreamer env=robodesk smooth=
     $RD updates=2000 hydra.sweep.dir=$OUT/robodesk_scripted_dreamer_seed1 hydra.launcher.n_jobs=1
 nice python benchmarks/reward_prediction.py -m algo=dreamer env=robodesk smooth=none,gaussian seed=2 \
     $RD updates=2000 hydra.sweep.dir=$OUT/robodesk_scripted_dreamer_seed2 hydra.launcher.n_jobs=2
+# --- session 9: DreamerV3's other kernels on the RoboDesk data above, and one longer DreamerV3 run
+nice python benchmarks/reward_prediction.py -m algo=dreamer env=robodesk smooth=uniform,ema seed=0,1,2 \
+    $RD updates=2000 hydra.sweep.dir=$OUT/robodesk_scripted_dreamer_uniform_ema hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=dreamer env=robodesk smooth=gaussian seed=0 \
+    $RD updates=5000 hydra.sweep.dir=$OUT/robodesk_scripted_dreamer_updates5000 hydra.launcher.n_jobs=1
+# predicted / target at the held-out events (how far below the rate's 0.5 threshold a head is):
+python benchmarks/results/reward_prediction/event_ratio.py $OUT/robodesk_scripted_*
 python benchmarks/reward_prediction.py summarize $OUT
