@@ -116,6 +116,11 @@ nice python benchmarks/reward_prediction.py -m algo=dreamer env=robodesk smooth=
     $RD updates=2000 hydra.sweep.dir=$OUT/robodesk_scripted_dreamer_uniform_ema hydra.launcher.n_jobs=1
 nice python benchmarks/reward_prediction.py -m algo=dreamer env=robodesk smooth=gaussian seed=0 \
     $RD updates=5000 hydra.sweep.dir=$OUT/robodesk_scripted_dreamer_updates5000 hydra.launcher.n_jobs=1
+# the paper's padding (scipy mode="nearest") as a third arm; the 5000-update run above was not run (time)
+nice python benchmarks/reward_prediction.py -m algo=tdmpc env=robodesk smooth=gaussian smooth.boundary=nearest seed=0,1,2 \
+    $RD updates=300 hydra.sweep.dir=$OUT/robodesk_scripted_boundary_nearest_tdmpc hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=mbpo env=robodesk smooth=gaussian smooth.boundary=nearest seed=0,1,2 \
+    algo.model_nll_beta=0.0,0.5 $RD updates=300 hydra.sweep.dir=$OUT/robodesk_scripted_boundary_nearest_mbpo hydra.launcher.n_jobs=1
 # predicted / target at the held-out events (how far below the rate's 0.5 threshold a head is):
 python benchmarks/results/reward_prediction/event_ratio.py $OUT/robodesk_scripted_*
 python benchmarks/reward_prediction.py summarize $OUT
