@@ -16,7 +16,6 @@ import pathlib
 import sys
 
 import numpy as np
-import yaml
 
 
 def run_ratio(npz_path: pathlib.Path) -> float:
@@ -33,26 +32,38 @@ def run_ratio(npz_path: pathlib.Path) -> float:
     return float(np.median(ratios)) if ratios else float("nan")
 
 
+def _study_module():
+    """``benchmarks/reward_prediction.py`` (its run discovery and settings grouping are reused)."""
+    import importlib.util
+
+    path = pathlib.Path(__file__).resolve().parents[2] / "reward_prediction.py"
+    spec = importlib.util.spec_from_file_location("reward_prediction", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("reward_prediction", module)
+    spec.loader.exec_module(module)
+    return module
+
+
 def main(paths: list[str]) -> None:
     if not paths:
         raise SystemExit(__doc__)
+    rp = _study_module()
+    dirs = [d for root in paths for d in rp.find_run_dirs(root) if (d / "heldout_rewards.npz").exists()]
+    # One "all" row per run, in the order of dirs; its settings column separates configurations
+    # (e.g. algo.model_nll_beta, smooth.boundary) exactly as the study's summary does.
+    all_rows = [r for r in rp.rows_by_run(dirs) if r["source"] == rp.ALL]
     groups: dict[tuple, list[tuple[int, float]]] = {}
-    for root in paths:
-        for npz in sorted(pathlib.Path(root).rglob("heldout_rewards.npz")):
-            cfg = yaml.safe_load((npz.parent / "config.yaml").read_text())
-            algo = cfg["algo"]["name"]
-            if cfg["algo"].get("model_nll_beta") is not None:  # MBPO's loss variants are separate rows
-                algo += f" (model_nll_beta={cfg['algo']['model_nll_beta']})"
-            key = (algo, cfg["env"]["name"], cfg["smooth"]["kernel"], int(cfg["updates"]))
-            ratio = run_ratio(npz)
-            groups.setdefault(key, []).append((int(cfg["seed"]), ratio))
-            print(f"{npz.parent}: {ratio:.3f}")
-    print("\n| algo | env | smooth | updates | runs | predicted / target at events, median [min, max] | per seed |")
-    print("|---|---|---|---|---|---|---|")
-    for (algo, env, smooth, updates), runs in sorted(groups.items()):
+    for d, r in zip(dirs, all_rows, strict=True):
+        ratio = run_ratio(d / "heldout_rewards.npz")
+        key = (r["algo"], r["env"], r["smooth"], int(r["updates"]), r.get("settings", ""))
+        groups.setdefault(key, []).append((int(r["seed"]), ratio))
+        print(f"{d}: {ratio:.3f}")
+    print("\n| algo | env | smooth | updates | settings | runs | predicted / target at events, median [min, max] | per seed |")
+    print("|---|---|---|---|---|---|---|---|")
+    for (algo, env, smooth, updates, settings), runs in sorted(groups.items()):
         vals = np.array([r for _, r in runs])
         per_seed = ", ".join(f"{s}: {r:.2f}" for s, r in sorted(runs))
-        print(f"| {algo} | {env} | {smooth} | {updates} | {len(runs)} | {np.median(vals):.2f} "
+        print(f"| {algo} | {env} | {smooth} | {updates} | {settings} | {len(runs)} | {np.median(vals):.2f} "
               f"[{vals.min():.2f}, {vals.max():.2f}] | {per_seed} |")
 
 
