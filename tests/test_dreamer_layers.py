@@ -4,13 +4,14 @@ out here in numpy, and the bfloat16 autocast path against float32."""
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
 import torch
 
 from dreamsmooth.backends.dreamer import layers
-from dreamsmooth.backends.dreamer.agent import DreamerAgent
+from dreamsmooth.backends.dreamer.agent import Dreamer, DreamerAgent, native_bfloat16, resolve_precision
 from dreamsmooth.backends.dreamer.networks import RSSM
 from dreamsmooth.backends.dreamer.presets import make_config
 
@@ -186,8 +187,52 @@ def test_bad_arch_and_precision_are_refused_with_the_allowed_values():
     with pytest.raises(ValueError, match="precision must be one of"):
         make_config("paper", precision="float16")
     assert make_config("tiny", arch=2023).arch == "2023"  # as Hydra parses algo.arch=2023
-    assert make_config("paper").precision == "bfloat16" and make_config("tiny").precision == "float32"
+    assert make_config("paper").precision == "auto" and make_config("tiny").precision == "float32"
     assert make_config("paper", env_name="atari-pong").precision == "float32"  # reference atari100k
+    with pytest.raises(ValueError, match="precision must be one of"):
+        resolve_precision("float16", torch.device("cpu"))
+
+
+def _cpu_flags() -> set[str] | None:
+    try:
+        with open("/proc/cpuinfo") as f:
+            line = next(line for line in f if line.startswith("flags"))
+    except (OSError, StopIteration):
+        return None
+    return set(line.split(":", 1)[1].split())
+
+
+def test_native_bfloat16_on_this_cpu_agrees_with_its_instruction_flags():
+    """AVX512-BF16 or AMX (Linux /proc/cpuinfo flags) is what makes bfloat16 matmul native on a CPU."""
+    flags = _cpu_flags()
+    if flags is None:
+        pytest.skip("no /proc/cpuinfo flags on this OS")
+    expected = bool({"avx512_bf16", "amx_bf16"} & flags)
+    assert native_bfloat16(torch.device("cpu")) == expected
+    assert resolve_precision("auto", "cpu") == ("bfloat16" if expected else "float32")
+    assert resolve_precision("float32", "cpu") == "float32"
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_auto_precision_picks_bfloat16_only_where_native_and_explicit_bfloat16_warns(monkeypatch, native):
+    import dreamsmooth.backends.dreamer.agent as agent_mod
+
+    monkeypatch.setattr(agent_mod, "_native_bfloat16", lambda device_type: native)
+    monkeypatch.setattr(agent_mod, "_WARNED", set())
+    assert resolve_precision("auto", "cpu") == ("bfloat16" if native else "float32")
+    if native:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            assert resolve_precision("bfloat16", "cpu") == "bfloat16"
+    else:
+        with pytest.warns(UserWarning, match="precision=float32"):
+            assert resolve_precision("bfloat16", "cpu") == "bfloat16"  # kept: the user asked for it
+    # the harness agent runs with the resolved precision: no autocast on a CPU without native bfloat16
+    from torchrl.data import Bounded
+
+    spec = Bounded(low=-1.0, high=1.0, shape=(2,))
+    dreamer = Dreamer({"observation": (5,)}, spec, make_config("paper", size="S"), "cpu")
+    assert dreamer.cfg.precision == ("bfloat16" if native else "float32")
 
 
 @pytest.mark.slow

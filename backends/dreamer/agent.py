@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import functools
+import warnings
+
 import torch
 from torch import nn
 
@@ -10,12 +13,54 @@ from .presets import PRECISIONS, DreamerConfig, make_config
 from .world_model import WorldModel
 
 
+def native_bfloat16(device: torch.device) -> bool:
+    """Whether ``device`` computes bfloat16 matmuls in hardware: a CUDA GPU that supports bfloat16,
+    or a CPU with AVX512-BF16 or AMX. Elsewhere torch emulates bfloat16 (AVX2: about 13x slower
+    than float32 for the S update, backends/dreamer/README.md)."""
+    return _native_bfloat16(torch.device(device).type)
+
+
+@functools.lru_cache(maxsize=None)
+def _native_bfloat16(device_type: str) -> bool:
+    if device_type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device_type == "cpu":
+        checks = [getattr(torch.cpu, name, None) for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported")]
+        if all(c is None for c in checks):  # private helpers gone in some torch version: ask oneDNN
+            return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+        return any(bool(c()) for c in checks if c is not None)
+    return False
+
+
+_WARNED: set[str] = set()
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """The compute precision a run uses: ``'float32'`` or ``'bfloat16'``. ``'auto'`` is bfloat16
+    where :func:`native_bfloat16` holds, float32 elsewhere; an explicit ``'bfloat16'`` is kept on a
+    device without it, with a warning (once per device type)."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {list(PRECISIONS)}, got {precision!r}")
+    if precision == "float32":
+        return precision
+    device = torch.device(device)
+    native = native_bfloat16(device)
+    if precision == "bfloat16" and not native and device.type not in _WARNED:
+        _WARNED.add(device.type)
+        warnings.warn(
+            f"precision='bfloat16' on a {device.type} without native bfloat16 matmul: torch emulates it, "
+            "which is many times slower than float32; use precision=float32 or precision=auto",
+            stacklevel=2,
+        )
+    return "bfloat16" if precision == "bfloat16" or native else "float32"
+
+
 def autocast(cfg: DreamerConfig, device: torch.device):
-    """bfloat16 autocast of the forward passes when ``cfg.precision == 'bfloat16'`` (float32
-    parameters and optimiser; norms, logits and losses stay float32, see layers.py/networks.py)."""
-    if cfg.precision not in PRECISIONS:
-        raise ValueError(f"precision must be one of {list(PRECISIONS)}, got {cfg.precision!r}")
-    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bfloat16")
+    """bfloat16 autocast of the forward passes when ``cfg.precision`` resolves to bfloat16 on
+    ``device`` (:func:`resolve_precision`; float32 parameters and optimiser; norms, logits and
+    losses stay float32, see layers.py/networks.py)."""
+    enabled = resolve_precision(cfg.precision, device) == "bfloat16"
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=enabled)
 
 
 def _make_opt(params, lr, eps, kind):
@@ -42,7 +87,8 @@ class DreamerAgent(nn.Module):
         self.critic_opt = _make_opt(self.ac.critic.parameters(), cfg.critic_lr, cfg.critic_eps, cfg.optimizer)
         self._actor_params = list(self.ac.actor.parameters())
         self._carry = None  # carry_state: last posterior of the previous batch (the loop checkpoints it)
-        autocast(cfg, torch.device("cpu"))  # validates cfg.precision
+        if cfg.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {list(PRECISIONS)}, got {cfg.precision!r}")
         if cfg.compile:
             self.wm.rssm.compile_step()
             self.ac.compile_imagination()
@@ -183,7 +229,11 @@ class Dreamer:
 
         from dreamsmooth.backends.common.agent import TrainSpec
 
-        self.cfg, self.device = cfg, torch.device(device)
+        self.device = torch.device(device)
+        precision = resolve_precision(cfg.precision, self.device)
+        if cfg.precision == "auto":
+            print(f"DreamerV3 precision auto -> {precision} on {self.device.type}", flush=True)
+        self.cfg = cfg = cfg.replace(precision=precision)
         self.codec = ActionCodec(action_spec)
         self.obs_keys = list(obs_shapes)
         self.model = DreamerAgent(obs_shapes, self.codec.dim, self.codec.discrete, cfg).to(self.device)

@@ -33,7 +33,9 @@ differ, ``paper`` takes the 2023 value:
 - 16-bit compute: the reference trains in float16 with loss scaling on a GPU (``jax.precision:
   float16``; float32 only for atari100k). ``precision='bfloat16'`` is the CPU/GPU analogue here:
   autocast of every forward pass with float32 parameters, norms, logits and losses, no loss scaling
-  needed. On this CPU (AMX) it makes the S update about twice as fast (benchmarks/dreamer_speed.py).
+  needed. On a CPU with AMX it makes the S update about twice as fast (benchmarks/dreamer_speed.py);
+  on one without bfloat16 instructions (AVX2 only) it is emulated and about 13x slower, so the
+  ``paper`` default ``precision='auto'`` picks bfloat16 only where the device computes it natively.
 
 ``train_ratio`` is danijar's definition: replayed steps (batch_size * batch_length per update) per
 policy step. One policy step is one agent decision; with action repeat it is several env frames.
@@ -69,7 +71,8 @@ PAPER_ENV_SETTINGS: dict[str, dict] = {
 }
 
 
-PRECISIONS = ("float32", "bfloat16")
+#: ``auto``: bfloat16 where the device has native bfloat16 matmul (agent.native_bfloat16), else float32
+PRECISIONS = ("auto", "float32", "bfloat16")
 #: reward-head losses (``reward_loss``, dists.reward_dist): symlog two-hot NLL, symlog L1, symlog L2 (Fig. 12)
 REWARD_LOSSES = ("twohot", "l1", "l2")
 ARCHS = ("2023", "torchrl")
@@ -142,7 +145,7 @@ class DreamerConfig:
     num_envs: int = 1
     collect_chunk: int = 16  # env steps collected between updates bursts (written to replay at once)
     # --- speed
-    precision: str = "bfloat16"  # "bfloat16": autocast of forward passes (reference: 16-bit compute); or "float32"
+    precision: str = "auto"  # "bfloat16": autocast of forward passes (reference: 16-bit compute); "float32"; "auto": bfloat16 only on a device with native bfloat16 matmul
     compile: bool = False  # torch.compile the RSSM observe step and the imagination step (CPU: slow to compile)
     threads: int = 0  # torch.set_num_threads if > 0
 

@@ -1,0 +1,10 @@
+- algo=tdmpc2
+- env=robodesk
+- smooth=gaussian
+- smooth.boundary=nearest
+- seed=1
+- data=scripted
+- episodes=60
+- heldout=20
+- data_cache=runs/rp_cache
+- updates=2000
