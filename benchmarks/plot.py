@@ -30,7 +30,9 @@ a smoothing parameter that differs from ``conf/smooth/<kernel>.yaml`` is added, 
 "DreamSmooth-Gaussian (sigma=5)". An algo config may set ``label`` / ``smoothed_label``
 (a format string with ``{label}`` and ``{kernel}``) to name itself. Runs that share a name but
 differ in any other config key (except the seed and :data:`NOT_SETTINGS`) are separate lines,
-the keys added to the name: "DreamerV3 [algo.preset=paper]". An empty or missing directory is
+the keys added to the name: "DreamerV3 [algo.preset=paper]"; an algo key that differs from
+``conf/algo/<name>.yaml`` is always named, whatever runs are plotted beside it ("MBPO
+[algo.model_nll_beta=0.5]"). An empty or missing directory is
 one line on stderr (exit status 1).
 """
 
@@ -53,6 +55,7 @@ from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
 HERE = pathlib.Path(__file__).resolve().parent
 SMOOTH_CONF = HERE / "conf" / "smooth"
+ALGO_CONF = HERE / "conf" / "algo"
 
 ALGO_LABELS = {
     # name: (baseline label, smoothed label)
@@ -128,6 +131,22 @@ def _smooth_defaults(kernel: str) -> dict:
     return dict(OmegaConf.to_container(OmegaConf.load(path))) if path.exists() else {}
 
 
+#: algo keys that name a method rather than set it
+_ALGO_NAMING = ("name", "label", "smoothed_label")
+
+
+def algo_settings(cfg: DictConfig) -> list[str]:
+    """``["algo.model_nll_beta=0.5", ...]``: the run's algo keys whose values differ from
+    ``conf/algo/<name>.yaml`` (keys that file lacks are left to :func:`differing_settings`)."""
+    path = ALGO_CONF / f"{cfg.algo.name}.yaml"
+    if not path.exists():
+        return []
+    defaults = _flat_config(OmegaConf.create({"algo": OmegaConf.load(path)}))
+    run = _flat_config(OmegaConf.create({"algo": cfg.algo}))
+    return [f"{k}={run[k]}" for k in sorted(run)
+            if k in defaults and k.split(".")[1] not in _ALGO_NAMING and run[k] != defaults[k]]
+
+
 def method_label(cfg: DictConfig) -> str:
     """The paper's name for a run's method, e.g. ``DreamerV3``, ``DreamSmooth-Gaussian``."""
     name = str(cfg.algo.name)
@@ -198,8 +217,13 @@ def _methods(runs: list[Run]) -> dict[str, list[Run]]:
         by_label.setdefault((method_label(r.cfg), str(OmegaConf.select(r.cfg, "env.name"))), []).append(r)
     out: dict[str, list[Run]] = {}
     for (label, _env), group in by_label.items():
-        for r, extra in zip(group, differing_settings([_flat_config(r.cfg) for r in group])):
-            out.setdefault(f"{label} [{extra}]" if extra else label, []).append(r)
+        # algo settings off their conf defaults are named whatever else is plotted beside them
+        named = [algo_settings(r.cfg) for r in group]
+        named_keys = {item.split("=", 1)[0] for n in named for item in n}
+        flats = [{k: v for k, v in _flat_config(r.cfg).items() if k not in named_keys} for r in group]
+        for r, n, extra in zip(group, named, differing_settings(flats)):
+            parts = ", ".join([*n, extra] if extra else n)
+            out.setdefault(f"{label} [{parts}]" if parts else label, []).append(r)
     # per algorithm: the baseline first, then its smoothed variants
     return dict(sorted(out.items(), key=lambda kv: (str(kv[1][0].cfg.algo.name), kv[1][0].kernel != "none", kv[0])))
 

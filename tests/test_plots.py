@@ -140,3 +140,19 @@ def test_a_sweep_over_two_envs_gets_the_same_labels_per_panel_and_overall(tmp_pa
     hand = plot._methods([r for r in runs if r.cfg.env.name == "hand"])
     assert set(hand) == set(overall)
     assert "learning_curves.png" in {p.name for p in plot.make_all(tmp_path, tmp_path / "plots")}
+
+
+def test_an_algo_setting_off_its_conf_default_is_named_even_without_a_run_beside_it(tmp_path):
+    """plot.py once named a setting only where runs of one env differed in it, so a sweep whose
+    every MBPO run on an env used beta-NLL was labelled plain "MBPO" in that env's rows."""
+    for env, beta in (("hand", 0.5), ("robodesk", 0.5), ("robodesk", None)):
+        run = write_run(tmp_path / f"{env}_{beta}", "none", 0, [[0, 0, 0, 0], [50, 0, 0, 0]])
+        cfg = OmegaConf.load(run / "config.yaml")
+        cfg.algo = OmegaConf.create({"name": "mbpo", "preset": "tiny", "model_nll_beta": beta})
+        cfg.env.name = env
+        OmegaConf.save(cfg, run / "config.yaml")
+    runs = plot.find_runs(tmp_path)
+    hand = plot._methods([r for r in runs if r.cfg.env.name == "hand"])
+    assert list(hand) == ["MBPO [algo.model_nll_beta=0.5]"]
+    robodesk = plot._methods([r for r in runs if r.cfg.env.name == "robodesk"])
+    assert set(robodesk) == {"MBPO", "MBPO [algo.model_nll_beta=0.5]"}  # null is the conf default
