@@ -190,17 +190,22 @@ def collected_episodes(env, agent, obs_keys, smoother, n: int, policy=None, chun
 
 def behaviour_policy(cfg):
     """``None`` for ``data=random``; the env's scripted controller for ``data=scripted``
-    (:func:`dreamsmooth.envs.scripted_policy`, exploration noise ``script_noise``, seeded by ``data_seed``)."""
+    (:func:`dreamsmooth.envs.scripted_policy`, exploration noise ``script_noise``, seeded by
+    ``data_seed``; ``script_version`` when set, else the controller's newest)."""
     if str(cfg.data) == "random":
         return None
     from dreamsmooth.envs import scripted_policy
 
-    return scripted_policy(str(cfg.env.name), noise=float(cfg.script_noise), seed=int(cfg.data_seed))
+    options = dict(noise=float(cfg.script_noise), seed=int(cfg.data_seed))
+    if cfg.get("script_version") is not None:
+        options["version"] = int(cfg.script_version)
+    return scripted_policy(str(cfg.env.name), **options)
 
 
 def cached_episodes(cache_dir, env, agent, obs_keys, smoother, cfg) -> list:
     """:func:`collected_episodes` of ``data=random`` or ``data=scripted``, kept in ``cache_dir``
-    (``None``: no cache) as one file per data source (and ``script_noise``), env name and options,
+    (``None``: no cache) as one file per data source (and ``script_noise``, the controller's
+    version), env name and options,
     ``data_seed``, ``episodes``, observation keys and action spec, so that the runs of a sweep
     collect the same episodes once. The episodes do not depend on the kernel (the stepper stores
     raw rewards), the seed or the backend beyond its ``wrap_env`` (the action spec is in the key)."""
@@ -213,8 +218,10 @@ def cached_episodes(cache_dir, env, agent, obs_keys, smoother, cfg) -> list:
         return collected_episodes(env, agent, obs_keys, smoother, n, policy)
     ident = repr((str(cfg.env.name), sorted(dict(cfg.env.get("options") or {}).items()), int(cfg.data_seed), n,
                   list(obs_keys), repr(env.full_action_spec[env.action_key])))
-    if policy is not None:  # random-data keys stay as they were, so existing caches still match
-        ident = repr((("scripted", float(cfg.script_noise)), ident))
+    if policy is not None:  # random-data keys (and version-1 scripted ones) stay as they were
+        version = int(getattr(policy, "version", 1))
+        source = ("scripted", float(cfg.script_noise)) + (() if version == 1 else ("version", version))
+        ident = repr((source, ident))
     path = pathlib.Path(cache_dir) / f"{cfg.env.name}_{hashlib.sha256(ident.encode()).hexdigest()[:16]}.pt"
     if path.exists():
         return torch.load(path, weights_only=False)

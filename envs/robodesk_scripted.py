@@ -9,12 +9,14 @@ deltas in [-1, 1], wrist, gripper):
 1. ``flat_block_in_bin``: go above a point 7 cm behind the flat block on the line from the bin's
    centre through the block, descend to 4 cm above the desk, push the block along that line
    (correcting sideways drift) until it drops off the front edge into the bin.
-2. ``upright_block_off_table``: the same push from 12 cm to the block's left, towards +x (the
-   desk's right edge). The hand usually lands on the tall block and stalls: this rarely succeeds.
+2. ``upright_block_off_table``: the same push towards +x (the desk's right edge), coming down
+   20 cm to the block's left at desk height, on a line 2 cm in front of its centre
+   (:data:`UPRIGHT_PUSH`; version 1 came down 12 cm away, landed on the block and stalled).
 3. ``push_green``: go above the green button and press down (only reached if 2 succeeds).
 
 Which task is current is read from the state, with RoboDesk's own success tests: the flat block
-inside the bin's box means task 1 is done, the upright block below z 0.6 that task 2 is. With
+inside the bin's box means task 1 is done, the upright block below z 0.6 that task 2 is. ``version``
+picks the task-2 push (1: the data of sessions 8-9; 2, the default). With
 ``explore=True`` Gaussian noise (``noise``, in action units) is added to the xyz command, so that
 episodes differ and also cover failed pushes. Measured success: ``benchmarks/results/reward_prediction``.
 """
@@ -38,6 +40,14 @@ GREEN_BUTTON = np.array([-0.25, 0.625])
 STEP_M = 0.04  # metres of position error that saturate the command (RoboDesk moves 1 cm per unit per repeat)
 
 APPROACH, DESCEND, PUSH = 0, 1, 2
+#: ``upright_block_off_table`` push per controller version, metres: (approach offset to the block's
+#: left, push height, closest the hand's centre may come to the block's centre along the push before
+#: it counts as past it, sideways offset of the push line from the block's centre in y). Version 1
+#: (sessions 8-9 data) comes down 12 cm from the block, where the hand lands on it and stalls;
+#: version 2 comes down 20 cm away at desk height (on a line centred on the block, the hand mostly
+#: slides it a few mm per pass; 2 cm in front it tips and pushes it off the right edge).
+UPRIGHT_PUSH = {1: (0.12, 0.87, 0.09, 0.0), 2: (0.20, 0.80, 0.05, -0.02)}
+VERSION = 2
 DESCEND_TOL = 0.04  # m above the push height that counts as down (the hand may rest on the block)
 FLAT_OFFSET = 0.07  # m behind the flat block's centre where the hand comes down
 
@@ -68,10 +78,13 @@ class ScriptedDeskPolicy:
 
     device = torch.device("cpu")
 
-    def __init__(self, noise: float = 0.3, seed: int = 0):
+    def __init__(self, noise: float = 0.3, seed: int = 0, version: int = VERSION):
         if not noise >= 0:
             raise ValueError(f"noise must be >= 0 (action units), got {noise!r}")
+        if version not in UPRIGHT_PUSH:
+            raise ValueError(f"version must be one of {sorted(UPRIGHT_PUSH)}, got {version!r}")
         self.noise = float(noise)
+        self.version = int(version)
         self.rng = np.random.default_rng(seed)
 
     def initial_state(self, n: int) -> torch.Tensor:
@@ -90,14 +103,14 @@ class ScriptedDeskPolicy:
             task = current_task(row)
             if int(state[i, 1]) != task:
                 state[i] = torch.tensor([APPROACH, task])
-            actions[i, :3], state[i, 0] = self._step(row, task, int(state[i, 0]))
+            actions[i, :3], state[i, 0] = self._step(row, task, int(state[i, 0]), UPRIGHT_PUSH[self.version])
         actions[:, 4] = -1.0  # gripper closed: a narrower hand to push with
         if explore and self.noise > 0:
             actions[:, :3] += self.rng.normal(0.0, self.noise, (len(x), 3))
         return torch.as_tensor(np.clip(actions, -1.0, 1.0), dtype=torch.float32), state
 
     @staticmethod
-    def _step(row: np.ndarray, task: int, phase: int) -> tuple[np.ndarray, int]:
+    def _step(row: np.ndarray, task: int, phase: int, upright: tuple[float, ...]) -> tuple[np.ndarray, int]:
         ee = row[EE]
         if task == 2:
             if phase == APPROACH and np.linalg.norm(ee[:2] - GREEN_BUTTON) < 0.015:
@@ -105,10 +118,11 @@ class ScriptedDeskPolicy:
             return _towards(ee, np.r_[GREEN_BUTTON, 0.95 if phase == APPROACH else 0.70]), phase
         if task == 0:
             obj = row[FLAT_BLOCK]
-            d, offset, z = BIN_CENTRE - obj[:2], FLAT_OFFSET, 0.80
+            d, offset, z, contact = BIN_CENTRE - obj[:2], FLAT_OFFSET, 0.80, FLAT_OFFSET - 0.03
         else:
-            obj = row[UPRIGHT_BLOCK]
-            d, offset, z = np.array([1.0, 0.0]), 0.12, 0.87
+            offset, z, contact, dy = upright
+            obj = row[UPRIGHT_BLOCK] + np.array([0.0, dy, 0.0])  # the hand's line, beside the block's centre
+            d = np.array([1.0, 0.0])
         d = d / max(np.linalg.norm(d), 1e-6)
         behind = obj[:2] - offset * d
         if phase == APPROACH:
@@ -122,6 +136,6 @@ class ScriptedDeskPolicy:
         rel = ee[:2] - obj[:2]
         along = float(rel @ d)
         perp = rel - along * d
-        if along > -offset + 0.03 or np.linalg.norm(perp) > 0.03:  # lost contact: go round again
+        if along > -contact or np.linalg.norm(perp) > 0.03:  # lost contact: go round again
             return _towards(ee, np.r_[behind, 1.0]), APPROACH
         return _towards(ee, np.r_[obj[:2] + 0.10 * d - 1.5 * perp, z]), PUSH

@@ -167,6 +167,35 @@ def test_scripted_policy_puts_the_flat_block_in_the_bin():
     assert nxt["reward"].item() > TASK_BONUS
 
 
+def test_scripted_policy_pushes_the_upright_block_off_the_table():
+    """Controller version 2 also does the second task (version 1 stalled on top of the block):
+    with its exploration noise, in seeded episodes, the upright block leaves the table after the
+    flat block is in the bin (RoboDesk's own success test). Not from every start: about 3 of 5
+    episodes that complete task 1 also complete task 2, so any of three episodes may show it."""
+    from dreamsmooth.envs import scripted_policy
+
+    for seed in (100, 103, 104):
+        env = make("robodesk", seed=seed)
+        policy = scripted_policy("robodesk", noise=0.3, seed=0)
+        state, td, first, sources = policy.initial_state(1), env.reset(), True, []
+        for t in range(env.max_episode_steps):
+            obs = {"observation": td["observation"].unsqueeze(0), "is_init": torch.tensor([first])}
+            action, state = policy.act(obs, state, explore=True)
+            td["action"] = action[0]
+            nxt = env.step(td)["next"]
+            if nxt["reward_source"].item():
+                sources.append(nxt["reward_source"].item())
+                assert nxt["reward"].item() > TASK_BONUS
+            if 2 in sources:
+                break
+            td, first = nxt, False
+        if 2 in sources:
+            assert sources == [1, 2]  # in order, each once
+            assert env.base_env._env.desk.physics.named.data.qpos["upright_block"][2] < 0.6
+            return
+    pytest.fail("in none of three episodes did the scripted controller push the upright block off the table")
+
+
 def test_scripted_policy_bad_input_names_the_problem():
     from dreamsmooth.envs import scripted_policy
     from dreamsmooth.envs.robodesk_scripted import ScriptedDeskPolicy
@@ -175,5 +204,7 @@ def test_scripted_policy_bad_input_names_the_problem():
         scripted_policy("hand")
     with pytest.raises(ValueError, match="noise must be >= 0"):
         ScriptedDeskPolicy(noise=-1.0)
+    with pytest.raises(ValueError, match=r"version must be one of \[1, 2\]"):
+        ScriptedDeskPolicy(version=3)
     with pytest.raises(ValueError, match=r"state observation \[n, 76\]"):
         ScriptedDeskPolicy().act({"observation": torch.zeros(1, 10)}, ScriptedDeskPolicy().initial_state(1))

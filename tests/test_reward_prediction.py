@@ -240,7 +240,8 @@ def test_scripted_data_comes_from_the_envs_controller_and_has_its_own_cache_entr
 
     cfg = make_cfg("algo=mbpo", "env=robodesk", "data=scripted", "script_noise=0.0", "episodes=1", *SMALL_MBPO)
     policy = rp.behaviour_policy(cfg)
-    assert isinstance(policy, ScriptedDeskPolicy) and policy.noise == 0.0
+    assert isinstance(policy, ScriptedDeskPolicy) and policy.noise == 0.0 and policy.version == 2  # the newest
+    assert rp.behaviour_policy(make_cfg("algo=mbpo", "env=robodesk", "data=scripted", "script_version=1")).version == 1
     assert rp.behaviour_policy(make_cfg("algo=mbpo", "env=robodesk", "episodes=1")) is None  # data=random
     env = make_env("robodesk", {}, 0)
     agent = registry.build_agent("mbpo", cfg, env, torch.device("cpu"))
@@ -260,6 +261,11 @@ def test_scripted_data_comes_from_the_envs_controller_and_has_its_own_cache_entr
     rp.cached_episodes(tmp_path, env, agent, ["observation"], RewardSmoother("none"),
                        make_cfg("algo=mbpo", "env=robodesk", "episodes=1", *SMALL_MBPO))
     assert len(sorted(tmp_path.glob("robodesk_*.pt"))) == 2
+    # and so are the version-1 controller's episodes
+    rp.cached_episodes(tmp_path, env, agent, ["observation"], RewardSmoother("none"),
+                       make_cfg("algo=mbpo", "env=robodesk", "data=scripted", "script_noise=0.0", "script_version=1",
+                                "episodes=1", *SMALL_MBPO))
+    assert len(sorted(tmp_path.glob("robodesk_*.pt"))) == 3
     with pytest.raises(ValueError, match="no scripted policy for 'spike'"):
         rp.behaviour_policy(make_cfg("algo=mbpo", "env=spike", "data=scripted"))
 

@@ -10,6 +10,7 @@ defaults:
 seed: 0                 # model initialisation and replay sampling
 data: random            # "random" (uniform random actions), "scripted" (the env's scripted controller) or the path of an earlier run dir of run.py
 script_noise: 0.3       # data=scripted: std of the Gaussian noise added to the controller's actions (action units)
+script_version: null    # data=scripted: the controller's version (null: its newest; robodesk 1 = the sessions 8-9 data, task 1 only)
 data_seed: 0            # env seed of the random episodes: the same episodes for every seed and kernel
 data_cache: null        # a directory: random episodes are stored there once and reused by the other runs
 episodes: 24            # episodes collected (random) or taken from the run's replay (the newest complete ones)

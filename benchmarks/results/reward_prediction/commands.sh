@@ -96,7 +96,9 @@ nice python benchmarks/reward_prediction.py -m algo=dreamer env=$ENV smooth=unif
 
 # --- session 8: RoboDesk (state) with scripted demonstrations (envs/robodesk_scripted.py:
 # data=scripted, exploration noise 0.3). 60 episodes collected once into the cache (20 held out).
-RD="data=scripted episodes=60 heldout=20 data_cache=runs/rp_cache"
+# These ran with the controller's version 1 (flat block only; script_version=1 was its only
+# version then, so the committed run dirs' names lack it).
+RD="data=scripted script_version=1 episodes=60 heldout=20 data_cache=runs/rp_cache"
 nice python benchmarks/reward_prediction.py algo=tdmpc2 env=robodesk smooth=none $RD updates=1 plot=false \
     hydra.run.dir=runs/rp_cache/warm_robodesk
 nice python benchmarks/reward_prediction.py -m algo=mbpo env=robodesk smooth=none,gaussian seed=0,1,2 \
@@ -121,6 +123,23 @@ nice python benchmarks/reward_prediction.py -m algo=tdmpc env=robodesk smooth=ga
     $RD updates=300 hydra.sweep.dir=$OUT/robodesk_scripted_boundary_nearest_tdmpc hydra.launcher.n_jobs=1
 nice python benchmarks/reward_prediction.py -m algo=mbpo env=robodesk smooth=gaussian smooth.boundary=nearest seed=0,1,2 \
     algo.model_nll_beta=0.0,0.5 $RD updates=300 hydra.sweep.dir=$OUT/robodesk_scripted_boundary_nearest_mbpo hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=tdmpc2 env=robodesk smooth=gaussian smooth.boundary=nearest seed=0,1,2 \
+    $RD updates=2000 hydra.sweep.dir=$OUT/robodesk_scripted_boundary_nearest_tdmpc2 hydra.launcher.n_jobs=1  # session 10
 # predicted / target at the held-out events (how far below the rate's 0.5 threshold a head is):
 python benchmarks/results/reward_prediction/event_ratio.py $OUT/robodesk_scripted_*
+
+# --- session 10: RoboDesk data from the controller's version 2, which also pushes the upright block
+# off the table and presses the green button (three reward sources); same episode counts.
+RD2="data=scripted script_version=2 episodes=60 heldout=20 data_cache=runs/rp_cache"
+nice python benchmarks/reward_prediction.py algo=tdmpc env=robodesk smooth=none $RD2 updates=1 plot=false \
+    hydra.run.dir=runs/rp_cache/warm_robodesk_v2
+nice python benchmarks/reward_prediction.py -m algo=tdmpc env=robodesk smooth=none,gaussian seed=0,1,2 \
+    $RD2 updates=300 hydra.sweep.dir=$OUT/robodesk_v2_tdmpc hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=mbpo env=robodesk smooth=none,gaussian seed=0,1,2 \
+    algo.model_nll_beta=0.0,0.5 $RD2 updates=300 hydra.sweep.dir=$OUT/robodesk_v2_mbpo hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=tdmpc2 env=robodesk smooth=none,gaussian seed=0,1,2 \
+    $RD2 updates=2000 hydra.sweep.dir=$OUT/robodesk_v2_tdmpc2 hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=dreamer env=robodesk smooth=none,gaussian,uniform seed=0 \
+    $RD2 updates=2000 hydra.sweep.dir=$OUT/robodesk_v2_dreamer hydra.launcher.n_jobs=1
+python benchmarks/results/reward_prediction/event_ratio.py $OUT/robodesk_v2_*
 python benchmarks/reward_prediction.py summarize $OUT

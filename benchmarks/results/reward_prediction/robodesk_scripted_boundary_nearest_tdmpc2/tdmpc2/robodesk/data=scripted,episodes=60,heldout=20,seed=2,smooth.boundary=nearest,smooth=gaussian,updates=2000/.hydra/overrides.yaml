@@ -1,0 +1,10 @@
+- algo=tdmpc2
+- env=robodesk
+- smooth=gaussian
+- smooth.boundary=nearest
+- seed=2
+- data=scripted
+- episodes=60
+- heldout=20
+- data_cache=runs/rp_cache
+- updates=2000
