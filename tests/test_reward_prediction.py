@@ -284,5 +284,8 @@ def test_event_ratio_is_the_median_over_event_steps_of_predicted_over_target(tmp
              source_0=np.array([0, 1, 0]),
              target_1=np.array([10.0, 2.0]), predicted_1=np.array([5.0, 2.0]), source_1=np.array([1, 2]))
     assert event_ratio.run_ratio(tmp_path / "heldout_rewards.npz") == pytest.approx(0.5)
+    assert event_ratio.run_ratio(tmp_path / "heldout_rewards.npz", source=1) == pytest.approx(0.375)  # 0.25, 0.5
+    assert event_ratio.run_ratio(tmp_path / "heldout_rewards.npz", source=2) == pytest.approx(1.0)
+    assert event_ratio.run_sources(tmp_path / "heldout_rewards.npz") == [1, 2]
     np.savez(tmp_path / "none.npz", target_0=np.zeros(3), predicted_0=np.ones(3), source_0=np.zeros(3, int))
     assert math.isnan(event_ratio.run_ratio(tmp_path / "none.npz"))

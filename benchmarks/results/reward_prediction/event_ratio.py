@@ -6,7 +6,7 @@ Reads each run's ``heldout_rewards.npz`` (written by ``benchmarks/reward_predict
 episode ``target_i``, ``predicted_i``, ``source_i``, arrays ``[T]``; target is the raw reward for
 ``smooth=none`` and the smoothed one otherwise) and prints, per run, the median over event steps
 (``source > 0``) of predicted / target, then per (algo, env, smooth, updates) the median and
-[min, max] over runs. This is how far below the rate's 0.5 threshold an unconverged head is; the
+[min, max] over runs; where a run's events come from several reward sources, also per source. This is how far below the rate's 0.5 threshold an unconverged head is; the
 rate itself is in ``rates.csv``.
 """
 
@@ -18,18 +18,36 @@ import sys
 import numpy as np
 
 
-def run_ratio(npz_path: pathlib.Path) -> float:
-    """Median over the run's event steps of predicted / target (NaN when it has no events)."""
+def run_ratio(npz_path: pathlib.Path, source: int | None = None) -> float:
+    """Median over the run's event steps of predicted / target (NaN when it has no events);
+    ``source``: only the events of that reward source (its 1-based id), else all."""
     data = np.load(npz_path)
     ratios = []
     for key in data.files:
         if not key.startswith("target_"):
             continue
         i = key.split("_", 1)[1]
-        target, predicted, source = data[f"target_{i}"], data[f"predicted_{i}"], data[f"source_{i}"]
-        event = (source > 0) & (np.abs(target) > 0)
+        target, predicted, src = data[f"target_{i}"], data[f"predicted_{i}"], data[f"source_{i}"]
+        event = ((src > 0) if source is None else (src == source)) & (np.abs(target) > 0)
         ratios.extend((predicted[event] / target[event]).tolist())
     return float(np.median(ratios)) if ratios else float("nan")
+
+
+def run_sources(npz_path: pathlib.Path) -> list[int]:
+    """The reward-source ids (1-based) that have events in the run's held-out episodes."""
+    data = np.load(npz_path)
+    return sorted({int(v) for k in data.files if k.startswith("source_") for v in data[k] if v > 0})
+
+
+def _source_names(rp, env: str, sources: list[int]) -> dict[int, str]:
+    """Source id -> the env's name for it (``envs.reward_sources``), or ``source_<id>``."""
+    try:
+        from dreamsmooth import envs
+
+        names = envs.reward_sources(env)
+    except Exception:  # env package missing here: ids only
+        names = []
+    return {s: names[s] if s < len(names) else f"source_{s}" for s in sources}  # names[0] is "none"
 
 
 def _study_module():
@@ -54,16 +72,21 @@ def main(paths: list[str]) -> None:
     all_rows = [r for r in rp.rows_by_run(dirs) if r["source"] == rp.ALL]
     groups: dict[tuple, list[tuple[int, float]]] = {}
     for d, r in zip(dirs, all_rows, strict=True):
-        ratio = run_ratio(d / "heldout_rewards.npz")
-        key = (r["algo"], r["env"], r["smooth"], int(r["updates"]), r.get("settings", ""))
-        groups.setdefault(key, []).append((int(r["seed"]), ratio))
-        print(f"{d}: {ratio:.3f}")
-    print("\n| algo | env | smooth | updates | settings | runs | predicted / target at events, median [min, max] | per seed |")
-    print("|---|---|---|---|---|---|---|---|")
-    for (algo, env, smooth, updates, settings), runs in sorted(groups.items()):
+        npz = d / "heldout_rewards.npz"
+        sources = run_sources(npz)
+        names = _source_names(rp, r["env"], sources)
+        for source in [None, *sources] if len(sources) > 1 else [None]:
+            ratio = run_ratio(npz, source)
+            name = "all" if source is None else names[source]
+            key = (r["algo"], r["env"], r["smooth"], int(r["updates"]), r.get("settings", ""), name)
+            groups.setdefault(key, []).append((int(r["seed"]), ratio))
+            print(f"{d} [{name}]: {ratio:.3f}")
+    print("\n| algo | env | smooth | updates | settings | source | runs | predicted / target at events, median [min, max] | per seed |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for (algo, env, smooth, updates, settings, name), runs in sorted(groups.items()):
         vals = np.array([r for _, r in runs])
         per_seed = ", ".join(f"{s}: {r:.2f}" for s, r in sorted(runs))
-        print(f"| {algo} | {env} | {smooth} | {updates} | {settings} | {len(runs)} | {np.median(vals):.2f} "
+        print(f"| {algo} | {env} | {smooth} | {updates} | {settings} | {name} | {len(runs)} | {np.median(vals):.2f} "
               f"[{vals.min():.2f}, {vals.max():.2f}] | {per_seed} |")
 
 
