@@ -439,7 +439,8 @@ def test_plot_groups_by_every_differing_key_except_the_seed(tmp_path):
         (root / name / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
     methods = plot_mod._methods(plot_mod.find_runs(root))
     assert {k: len(v) for k, v in methods.items()} == {
-        "DreamSmooth-Gaussian [algo.preset=paper]": 1, "DreamSmooth-Gaussian [algo.preset=tiny]": 1, "TD-MPC": 2}
+        # the default preset (conf/algo/dreamer.yaml: tiny) is not named, the other one is
+        "DreamSmooth-Gaussian [algo.preset=paper]": 1, "DreamSmooth-Gaussian": 1, "TD-MPC": 2}
     table = plot_mod.final_scores_table(plot_mod.find_runs(root))
     assert "| chain | DreamSmooth-Gaussian [algo.preset=paper] |" in table and "| chain | TD-MPC |" in table
     assert [ln.split("|")[5].strip() for ln in table.splitlines()[2:]] == ["1", "1", "2"]
