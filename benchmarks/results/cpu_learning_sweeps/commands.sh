@@ -39,10 +39,10 @@ tdmpc2_swingup_sparse() {  # session 9: TD-MPC2 tiny on swingup_sparse, one seed
   python benchmarks/plot.py $OUT/tdmpc2_swingup_sparse
 }
 
-tdmpc_balance() {  # session 9: TD-MPC (2022) tiny on the sparse balance task (3 seeds) and the dense control (seed 0), 8000 agent steps
+tdmpc_balance() {  # session 9: TD-MPC (2022) tiny on the sparse balance task (3 seeds) and the dense control (seed 0; seeds 1-2 in session 10), 8000 agent steps
   python benchmarks/run.py -m seed=0,1,2 algo=tdmpc env=dmc-cartpole-balance_sparse smooth=none,gaussian \
     steps=8000 $COMMON hydra.sweep.dir=$OUT/tdmpc_balance
-  python benchmarks/run.py -m seed=0 algo=tdmpc env=dmc-cartpole-balance smooth=none,gaussian \
+  python benchmarks/run.py -m seed=0,1,2 algo=tdmpc env=dmc-cartpole-balance smooth=none,gaussian \
     steps=8000 $COMMON hydra.sweep.dir=$OUT/tdmpc_balance
   python benchmarks/plot.py $OUT/tdmpc_balance
 }
