@@ -1,0 +1,10 @@
+- algo=tdmpc
+- env=robodesk
+- smooth=none
+- seed=1
+- data=scripted
+- script_version=2
+- episodes=60
+- heldout=20
+- data_cache=runs/rp_cache
+- updates=300

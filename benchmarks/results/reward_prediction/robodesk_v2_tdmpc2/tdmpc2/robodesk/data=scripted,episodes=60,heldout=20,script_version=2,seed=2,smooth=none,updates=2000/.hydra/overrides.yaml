@@ -1,0 +1,10 @@
+- algo=tdmpc2
+- env=robodesk
+- smooth=none
+- seed=2
+- data=scripted
+- script_version=2
+- episodes=60
+- heldout=20
+- data_cache=runs/rp_cache
+- updates=2000
