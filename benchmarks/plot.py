@@ -39,6 +39,7 @@ one line on stderr (exit status 1).
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import pathlib
 import re
@@ -135,16 +136,19 @@ def _smooth_defaults(kernel: str) -> dict:
 _ALGO_NAMING = ("name", "label", "smoothed_label")
 
 
-def algo_settings(cfg: DictConfig) -> list[str]:
-    """``["algo.model_nll_beta=0.5", ...]``: the run's algo keys whose values differ from
+@functools.lru_cache(maxsize=None)
+def _algo_defaults(name: str) -> dict[str, str]:
+    path = ALGO_CONF / f"{name}.yaml"
+    return _flat_config(OmegaConf.create({"algo": OmegaConf.load(path)})) if path.exists() else {}
+
+
+def algo_settings(cfg: DictConfig) -> dict[str, str]:
+    """``{"algo.model_nll_beta": "0.5", ...}``: the run's algo keys whose values differ from
     ``conf/algo/<name>.yaml`` (keys that file lacks are left to :func:`differing_settings`)."""
-    path = ALGO_CONF / f"{cfg.algo.name}.yaml"
-    if not path.exists():
-        return []
-    defaults = _flat_config(OmegaConf.create({"algo": OmegaConf.load(path)}))
+    defaults = _algo_defaults(str(cfg.algo.name))
     run = _flat_config(OmegaConf.create({"algo": cfg.algo}))
-    return [f"{k}={run[k]}" for k in sorted(run)
-            if k in defaults and k.split(".")[1] not in _ALGO_NAMING and run[k] != defaults[k]]
+    return {k: v for k, v in sorted(run.items())
+            if k in defaults and k.split(".")[1] not in _ALGO_NAMING and v != defaults[k]}
 
 
 def method_label(cfg: DictConfig) -> str:
@@ -219,10 +223,10 @@ def _methods(runs: list[Run]) -> dict[str, list[Run]]:
     for (label, _env), group in by_label.items():
         # algo settings off their conf defaults are named whatever else is plotted beside them
         named = [algo_settings(r.cfg) for r in group]
-        named_keys = {item.split("=", 1)[0] for n in named for item in n}
+        named_keys = {k for n in named for k in n}
         flats = [{k: v for k, v in _flat_config(r.cfg).items() if k not in named_keys} for r in group]
         for r, n, extra in zip(group, named, differing_settings(flats)):
-            parts = ", ".join([*n, extra] if extra else n)
+            parts = ", ".join([*(f"{k}={v}" for k, v in n.items()), *([extra] if extra else [])])
             out.setdefault(f"{label} [{parts}]" if parts else label, []).append(r)
     # per algorithm: the baseline first, then its smoothed variants
     return dict(sorted(out.items(), key=lambda kv: (str(kv[1][0].cfg.algo.name), kv[1][0].kernel != "none", kv[0])))

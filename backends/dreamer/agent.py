@@ -35,12 +35,16 @@ def _native_bfloat16(device_type: str) -> bool:
 _WARNED: set[str] = set()
 
 
+def _check_precision(precision: str) -> None:
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {list(PRECISIONS)}, got {precision!r}")
+
+
 def resolve_precision(precision: str, device: torch.device) -> str:
     """The compute precision a run uses: ``'float32'`` or ``'bfloat16'``. ``'auto'`` is bfloat16
     where :func:`native_bfloat16` holds, float32 elsewhere; an explicit ``'bfloat16'`` is kept on a
     device without it, with a warning (once per device type)."""
-    if precision not in PRECISIONS:
-        raise ValueError(f"precision must be one of {list(PRECISIONS)}, got {precision!r}")
+    _check_precision(precision)
     if precision == "float32":
         return precision
     device = torch.device(device)
@@ -87,8 +91,7 @@ class DreamerAgent(nn.Module):
         self.critic_opt = _make_opt(self.ac.critic.parameters(), cfg.critic_lr, cfg.critic_eps, cfg.optimizer)
         self._actor_params = list(self.ac.actor.parameters())
         self._carry = None  # carry_state: last posterior of the previous batch (the loop checkpoints it)
-        if cfg.precision not in PRECISIONS:
-            raise ValueError(f"precision must be one of {list(PRECISIONS)}, got {cfg.precision!r}")
+        _check_precision(cfg.precision)
         if cfg.compile:
             self.wm.rssm.compile_step()
             self.ac.compile_imagination()
