@@ -47,7 +47,10 @@ config groups ``algo=``, ``env=``, ``smooth=``, ``seed=``):
 
 Written into the run dir: ``rates.csv`` (columns algo, env, smooth, seed, source, events, rate,
 rate_within_k, false_positive_rate, then reward_mse, event_mse, data, updates), ``results.md``,
-``summary.json``, ``config.yaml`` and ``plots/reward_prediction_rates.png``. ``summarize <dir>``
+``summary.json``, ``config.yaml`` and ``plots/reward_prediction_rates.png``. With ``measure_at=[n1,n2,...]``
+the same measurement is also taken after those update counts and written, with the final one, to
+``rates_by_updates.csv`` (the random states are restored after each, so the run's final rows are
+those of a run without it). ``summarize <dir>``
 gathers every run under ``<dir>`` into one ``rates.csv``, a table (median and min-max over seeds
 per backend x env x data x updates x kernel x source) in ``results.md`` and the bar plot (the paper's Fig. 7: per
 source, one bar per method = median over seeds, seeds as points).
@@ -305,6 +308,70 @@ def is_reward_loss(key: str) -> bool:
 
 
 
+def measure_points(values, updates: int) -> set[int]:
+    """``measure_at``: the update counts (integers in [1, updates)) after which the held-out rates
+    are also measured, besides the final one; ``None`` or ``[]`` for none."""
+    if values is None:
+        return set()
+    if isinstance(values, (int, str)) or not hasattr(values, "__iter__"):
+        raise harness.ConfigError(f"measure_at: must be a list of update counts, got {values!r}")
+    out = set()
+    for v in values:
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v < updates:
+            raise harness.ConfigError(f"measure_at: each entry must be an integer in [1, updates={updates}), "
+                                      f"got {v!r}")
+        out.add(v)
+    return out
+
+
+class _rng_kept:
+    """Restores the torch, numpy and Python random states on exit, so that a measurement in the
+    middle of training leaves the rest of the run's sampling unchanged."""
+
+    def __enter__(self):
+        import random
+
+        import torch
+
+        self._states = (torch.random.get_rng_state(), np.random.get_state(), random.getstate())
+        return self
+
+    def __exit__(self, *exc):
+        import random
+
+        import torch
+
+        torch.random.set_rng_state(self._states[0])
+        np.random.set_state(self._states[1])
+        random.setstate(self._states[2])
+        return False
+
+
+def heldout_predictions(agent, test_eps: list, obs_keys, smoother, device, cfg) -> list[dict]:
+    """Per held-out episode: raw reward, target (the smoothed reward; raw for ``smooth=none``), the
+    agent's predicted reward and the reward-source labels, each ``[T]`` numpy."""
+    import torch
+
+    from dreamsmooth.backends.common.replay import transitions
+
+    held = []
+    with torch.no_grad():
+        for ep in test_eps:
+            steps = transitions(ep[None], obs_keys)[0]
+            raw = steps.get(("next", "reward")).reshape(-1).double().numpy()
+            target = raw if smoother.name == "none" else np.asarray(smoother(raw), dtype=np.float64)
+            pred = agent.predict_rewards(steps.to(device)).detach().cpu().reshape(-1).double().numpy()
+            src = steps.get(("next", "reward_source"), None)
+            if src is None:
+                threshold = cfg.algo.get("sparse_threshold")
+                if threshold is None:
+                    raise harness.ConfigError(f"algo.sparse_threshold: env {cfg.env.name} has no reward-source "
+                                              "labels; set the threshold above which |raw reward| is an event")
+                src = (np.abs(raw) > float(threshold)).astype(np.int64)
+            held.append({"raw": raw, "target": target, "predicted": pred, "source": _flat(src).astype(np.int64)})
+    return held
+
+
 def study(cfg, run_dir) -> list[dict]:
     """One run of the study (module docstring); writes its files into ``run_dir`` and returns the
     rows of ``rates.csv``."""
@@ -316,7 +383,7 @@ def study(cfg, run_dir) -> list[dict]:
     from dreamsmooth.backends.common.devices import resolve_device
     from dreamsmooth.backends.common.guards import UpdateGuard
     from dreamsmooth.backends.common.loop import make_env, seed_everything
-    from dreamsmooth.backends.common.replay import make_replay, replay_update, stored_transitions, transitions
+    from dreamsmooth.backends.common.replay import make_replay, replay_update, stored_transitions
     from dreamsmooth.envs import reward_sources
 
     run_dir = pathlib.Path(run_dir)
@@ -325,6 +392,7 @@ def study(cfg, run_dir) -> list[dict]:
         v = cfg.get(key)
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise harness.ConfigError(f"{key}: must be an integer >= 1, got {v!r}")
+    measure_at = measure_points(cfg.get("measure_at"), int(cfg.updates))
     if cfg.heldout >= cfg.episodes:
         raise harness.ConfigError(f"heldout: must be smaller than episodes={cfg.episodes}, got {cfg.heldout}")
     if cfg.algo.name not in registry.names():
@@ -370,32 +438,27 @@ def study(cfg, run_dir) -> list[dict]:
     if observe is not None:
         observe(stored_transitions(rb, spec.obs_keys).to(device))
     guard = UpdateGuard(agent, run_dir)
-    logs = []
+    names = reward_sources(name) if not name.startswith(("py:", "gym:")) else None
+    ident = {"algo": str(cfg.algo.name), "env": name, "smooth": smoother.name, "seed": seed}
+
+    def measure(n_updates: int):
+        held = heldout_predictions(agent, test_eps, spec.obs_keys, smoother, device, cfg)
+        rows = episode_rates(held, int(cfg.within_k), names)
+        return held, [{**ident, **r, "data": data, "updates": n_updates} for r in rows]
+
+    logs, curve = [], []
     t1 = time.perf_counter()
     for i in range(int(cfg.updates)):  # the loop's update (TD-MPC: prioritized windows, priorities written back)
         logs.append(replay_update(rb, spec, guard, agent, device, i))
+        if i + 1 in measure_at:
+            with _rng_kept():  # the training run continues as if nothing had been measured
+                curve += measure(i + 1)[1]
     t_train = time.perf_counter() - t1
 
-    names = reward_sources(name) if not name.startswith(("py:", "gym:")) else None
-    held = []
-    with torch.no_grad():
-        for ep in test_eps:
-            steps = transitions(ep[None], spec.obs_keys)[0]
-            raw = steps.get(("next", "reward")).reshape(-1).double().numpy()
-            target = raw if smoother.name == "none" else np.asarray(smoother(raw), dtype=np.float64)
-            pred = agent.predict_rewards(steps.to(device)).detach().cpu().reshape(-1).double().numpy()
-            src = steps.get(("next", "reward_source"), None)
-            if src is None:
-                threshold = cfg.algo.get("sparse_threshold")
-                if threshold is None:
-                    raise harness.ConfigError(f"algo.sparse_threshold: env {name} has no reward-source labels; "
-                                              "set the threshold above which |raw reward| is an event")
-                src = (np.abs(raw) > float(threshold)).astype(np.int64)
-            held.append({"raw": raw, "target": target, "predicted": pred, "source": _flat(src).astype(np.int64)})
-    rows = episode_rates(held, int(cfg.within_k), names)
-    ident = {"algo": str(cfg.algo.name), "env": name, "smooth": smoother.name, "seed": seed}
-    rows = [{**ident, **r, "data": data, "updates": int(cfg.updates)} for r in rows]
+    held, rows = measure(int(cfg.updates))
     write_csv(run_dir / "rates.csv", rows)
+    if measure_at:
+        write_csv(run_dir / "rates_by_updates.csv", curve + rows)
     loss = {}
     for k in sorted({k for r in logs for k in r if is_reward_loss(k)}):
         vals = [float(r[k]) for r in logs if k in r]
@@ -458,15 +521,15 @@ def run_results_md(rows: list[dict], summary: dict, cfg) -> str:
 
 
 #: config keys that do not change what a study run measures, besides plot.NOT_SETTINGS
-NOT_STUDY_SETTINGS = ("data_cache",)
+NOT_STUDY_SETTINGS = ("data_cache", "measure_at")
 
 
 def _group_key(r: dict) -> tuple:
     return (r["algo"], r["env"], r.get("data", ""), int(r.get("updates", 0) or 0), r["smooth"])
 
 
-def rows_by_run(run_dirs) -> list[dict]:
-    """Rows of the ``rates.csv`` files of ``run_dirs``, each with its method label (the paper's
+def rows_by_run(run_dirs, filename: str = "rates.csv") -> list[dict]:
+    """Rows of the ``filename`` files (``rates.csv`` or ``rates_by_updates.csv``) of ``run_dirs``, each with its method label (the paper's
     names, :func:`plot.method_label` of the run's config) and ``settings``: the config keys whose
     values differ among the runs of the same algo, env, data, updates and kernel (e.g.
     ``algo.model_nll_beta=0.5``), so that two configurations are never pooled as seeds."""
@@ -479,7 +542,9 @@ def rows_by_run(run_dirs) -> list[dict]:
         cfg = OmegaConf.load(d / "config.yaml")
         label = plot.method_label(cfg)
         flat = {k: v for k, v in plot._flat_config(cfg).items() if k.split(".")[0] not in NOT_STUDY_SETTINGS}
-        with open(d / "rates.csv", newline="") as f:
+        if not (d / filename).exists():
+            continue
+        with open(d / filename, newline="") as f:
             for r in csv.DictReader(f):
                 for c in ("rate", "rate_within_k", "false_positive_rate", "reward_mse", "event_mse"):
                     if c in r:
@@ -581,6 +646,63 @@ def plot_rates(rows: list[dict], out_dir) -> list[pathlib.Path]:
     return files
 
 
+def plot_rate_by_updates(rows: list[dict], out_dir) -> list[pathlib.Path]:
+    """Rows of ``rates_by_updates.csv`` files: the prediction rate against the number of updates, a
+    panel per env x backend x reward source, a line per method (median over seeds, seeds as points)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels: dict[tuple, list[dict]] = {}
+    for r in rows:
+        panels.setdefault((r["env"], r["algo"], r["source"]), []).append(r)
+    if not panels:
+        return []
+    n = len(panels)
+    cols = min(n, 4)
+    nrows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.3 * nrows), squeeze=False)
+    for ax in axes.ravel()[n:]:
+        ax.axis("off")
+    for ax, ((env, algo, source), prs) in zip(axes.ravel(), sorted(panels.items())):
+        for m in dict.fromkeys(r["method"] for r in sorted(prs, key=lambda r: r["smooth"] != "none")):
+            mine = [r for r in prs if r["method"] == m and not math.isnan(r["rate"])]
+            xs = sorted({int(r["updates"]) for r in mine})
+            meds = [np.median([r["rate"] for r in mine if int(r["updates"]) == x]) for x in xs]
+            line, = ax.plot(xs, meds, marker="o", label=m)
+            ax.scatter([int(r["updates"]) for r in mine], [r["rate"] for r in mine], s=8, color=line.get_color(),
+                       alpha=0.5)
+        ax.set_ylim(-0.03, 1.05)
+        ax.set_xlabel("updates")
+        ax.set_ylabel("prediction rate (held-out)")
+        ax.set_title(f"{env}, {algo}, {source}", fontsize="small")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="x-small")
+    fig.tight_layout()
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = [out_dir / "rate_by_updates.png"]
+    fig.savefig(files[0], dpi=120)
+    plt.close(fig)
+    return files
+
+
+def curve_table(rows: list[dict]) -> str:
+    """Markdown: per env x backend x method x source, the median [min, max] rate at each update count."""
+    counts = sorted({int(r["updates"]) for r in rows})
+    groups: dict[tuple, dict[int, list[float]]] = {}
+    for r in rows:
+        groups.setdefault((r["env"], r["algo"], r["method"], r["source"]), {}).setdefault(int(r["updates"]), []).append(
+            r["rate"])
+    lines = ["| env | algo | method | source | " + " | ".join(f"{c} updates" for c in counts) + " |",
+             "|---|---|---|---|" + "---|" * len(counts)]
+    for (env, algo, method, source), by in sorted(groups.items()):
+        cells = [_stat(by[c]) if c in by else "" for c in counts]
+        lines.append(f"| {env} | {algo} | {method} | {source} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def summarize(root, out_dir=None) -> pathlib.Path:
     """Gather every run under ``root``: ``rates.csv``, ``results.md`` (the table) and the plot in
     ``out_dir`` (default ``root``)."""
@@ -597,6 +719,12 @@ def summarize(root, out_dir=None) -> pathlib.Path:
             "seeds of the fraction of sparse-reward events the reward model predicts at the event step "
             "(predicted > 0.5 x target); rows by `benchmarks/reward_prediction.py` (see its docstring).", "",
             summary_table(rows), f"Plot: {out / 'plots' / 'reward_prediction_rates.png'}"]
+    curves = rows_by_run(dirs, "rates_by_updates.csv")
+    if curves:
+        write_csv(out / "rates_by_updates.csv", curves)
+        plot_rate_by_updates(curves, out / "plots")
+        text += ["", "## Rate against updates (runs with `measure_at`)", "", curve_table(curves), "",
+                 f"Plot: {out / 'plots' / 'rate_by_updates.png'}"]
     (out / "results.md").write_text("\n".join(text) + "\n")
     plot_rates(rows, out / "plots")
     return out / "results.md"

@@ -169,6 +169,33 @@ def test_end_to_end_on_spike_and_summary(tmp_path):
     assert (tmp_path / "plots" / "reward_prediction_rates.png").exists()
 
 
+def test_measure_at_gives_the_rates_of_shorter_runs_and_leaves_the_final_rows_unchanged(tmp_path):
+    # DreamerV3: its reward prediction samples posteriors, so it draws from the global random state
+    base = ["algo=dreamer", "algo.preset=tiny", "env=spike", "smooth=gaussian", "episodes=6", "heldout=2",
+            "+env.options.length=30"]
+    keep = ("source", "events", "rate", "rate_within_k", "false_positive_rate", "reward_mse", "event_mse")
+
+    def table(path, updates=None):
+        return [tuple(r[c] for c in keep) for r in _rows(path) if updates is None or r["updates"] == str(updates)]
+
+    rp.study(make_cfg(*base, "updates=12", "measure_at=[4,8]"), tmp_path / "curve")
+    rp.study(make_cfg(*base, "updates=12"), tmp_path / "plain")
+    rp.study(make_cfg(*base, "updates=8"), tmp_path / "short")
+    curve = tmp_path / "curve" / "rates_by_updates.csv"
+    assert sorted({r["updates"] for r in _rows(curve)}, key=int) == ["4", "8", "12"]
+    # measuring in the middle does not change what the run goes on to do ...
+    assert table(tmp_path / "curve" / "rates.csv") == table(tmp_path / "plain" / "rates.csv")
+    assert table(curve, 12) == table(tmp_path / "plain" / "rates.csv")
+    # ... and the point at 8 updates is what an 8-update run measures
+    assert table(curve, 8) == table(tmp_path / "short" / "rates.csv")
+    assert not (tmp_path / "plain" / "rates_by_updates.csv").exists()
+    text = rp.summarize(tmp_path).read_text()
+    assert "## Rate against updates" in text and (tmp_path / "plots" / "rate_by_updates.png").exists()
+    for bad in ("measure_at=[0]", "measure_at=[12]", "measure_at=5", "measure_at=[2.5]"):
+        with pytest.raises(harness.ConfigError, match="measure_at"):
+            rp.study(make_cfg(*base, "updates=12", bad), tmp_path / "bad")
+
+
 def test_data_from_a_run_dir_uses_its_raw_rewards(tmp_path):
     from dreamsmooth.backends import registry
 

@@ -16,6 +16,7 @@ data_cache: null        # a directory: random episodes are stored there once and
 episodes: 24            # episodes collected (random) or taken from the run's replay (the newest complete ones)
 heldout: 8              # of them, the last ones are held out for the measurement (never trained on)
 updates: 300            # agent.update calls, each on transitions(rb.sample()) as in the training loop
+measure_at: null        # e.g. [1000,2000]: also measure after these update counts (rates_by_updates.csv; random states kept, so the final rows are unchanged)
 within_k: 3             # rate_within_k: predicted at some step within +-k of the event
 device: cpu             # auto, cpu, cuda, cuda:<index>
 threads: 1              # torch CPU threads
