@@ -49,8 +49,8 @@ Written into the run dir: ``rates.csv`` (columns algo, env, smooth, seed, source
 rate_within_k, false_positive_rate, then reward_mse, event_mse, data, updates), ``results.md``,
 ``summary.json``, ``config.yaml`` and ``plots/reward_prediction_rates.png``. With ``measure_at=[n1,n2,...]``
 the same measurement is also taken after those update counts and written, with the final one, to
-``rates_by_updates.csv`` (the random states are restored after each, so the run's final rows are
-those of a run without it). ``summarize <dir>``
+``rates_by_updates.csv`` and the held-out predictions to ``heldout_rewards_updates<n>.npz`` (the
+random states are restored after each, so the run's final rows are those of a run without it). ``summarize <dir>``
 gathers every run under ``<dir>`` into one ``rates.csv``, a table (median and min-max over seeds
 per backend x env x data x updates x kernel x source) in ``results.md`` and the bar plot (the paper's Fig. 7: per
 source, one bar per method = median over seeds, seeds as points).
@@ -372,6 +372,11 @@ def heldout_predictions(agent, test_eps: list, obs_keys, smoother, device, cfg) 
     return held
 
 
+def save_heldout(path, held: list[dict]) -> None:
+    """The held-out arrays of :func:`heldout_predictions` as ``<key>_<episode>`` entries of one npz."""
+    np.savez(path, **{f"{k}_{i}": h[k] for i, h in enumerate(held) for k in h})
+
+
 def study(cfg, run_dir) -> list[dict]:
     """One run of the study (module docstring); writes its files into ``run_dir`` and returns the
     rows of ``rates.csv``."""
@@ -452,7 +457,11 @@ def study(cfg, run_dir) -> list[dict]:
         logs.append(replay_update(rb, spec, guard, agent, device, i))
         if i + 1 in measure_at:
             with _rng_kept():  # the training run continues as if nothing had been measured
-                curve += measure(i + 1)[1]
+                held_i, rows_i = measure(i + 1)
+            curve += rows_i
+            save_heldout(run_dir / f"heldout_rewards_updates{i + 1}.npz", held_i)
+            print(f"after {i + 1} updates ({time.perf_counter() - t1:.0f} s): "
+                  + ", ".join(f"{r['source']} rate {_fmt(r['rate'])}" for r in curve if r["updates"] == i + 1), flush=True)
     t_train = time.perf_counter() - t1
 
     held, rows = measure(int(cfg.updates))
@@ -473,7 +482,7 @@ def study(cfg, run_dir) -> list[dict]:
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (run_dir / "results.md").write_text(run_results_md(rows, summary, cfg))
-    np.savez(run_dir / "heldout_rewards.npz", **{f"{k}_{i}": h[k] for i, h in enumerate(held) for k in h})
+    save_heldout(run_dir / "heldout_rewards.npz", held)
     if cfg.get("plot", True):
         plot_rates(rows_by_run([run_dir]), run_dir / "plots")
     return rows

@@ -189,6 +189,8 @@ def test_measure_at_gives_the_rates_of_shorter_runs_and_leaves_the_final_rows_un
     # ... and the point at 8 updates is what an 8-update run measures
     assert table(curve, 8) == table(tmp_path / "short" / "rates.csv")
     assert not (tmp_path / "plain" / "rates_by_updates.csv").exists()
+    mid, short = np.load(tmp_path / "curve" / "heldout_rewards_updates8.npz"), np.load(tmp_path / "short" / "heldout_rewards.npz")
+    assert sorted(mid.files) == sorted(short.files) and all(np.array_equal(mid[k], short[k]) for k in mid.files)
     text = rp.summarize(tmp_path).read_text()
     assert "## Rate against updates" in text and (tmp_path / "plots" / "rate_by_updates.png").exists()
     for bad in ("measure_at=[0]", "measure_at=[12]", "measure_at=5", "measure_at=[2.5]"):

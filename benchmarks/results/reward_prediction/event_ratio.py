@@ -5,7 +5,8 @@
 Reads each run's ``heldout_rewards.npz`` (written by ``benchmarks/reward_prediction.py``: per held-out
 episode ``target_i``, ``predicted_i``, ``source_i``, arrays ``[T]``; target is the raw reward for
 ``smooth=none`` and the smoothed one otherwise) and prints, per run, the median over event steps
-(``source > 0``) of predicted / target, then per (algo, env, smooth, updates) the median and
+(``source > 0``) of predicted / target (also after each ``measure_at`` count, from the run's
+``heldout_rewards_updates<n>.npz``), then per (algo, env, smooth, updates) the median and
 [min, max] over runs; where a run's events come from several reward sources, also per source. This is how far below the rate's 0.5 threshold an unconverged head is; the
 rate itself is in ``rates.csv``.
 """
@@ -72,15 +73,18 @@ def main(paths: list[str]) -> None:
     all_rows = [r for r in rp.rows_by_run(dirs) if r["source"] == rp.ALL]
     groups: dict[tuple, list[tuple[int, float]]] = {}
     for d, r in zip(dirs, all_rows, strict=True):
-        npz = d / "heldout_rewards.npz"
-        sources = run_sources(npz)
-        names = _source_names(rp, r["env"], sources)
-        for source in [None, *sources] if len(sources) > 1 else [None]:
-            ratio = run_ratio(npz, source)
-            name = "all" if source is None else names[source]
-            key = (r["algo"], r["env"], r["smooth"], int(r["updates"]), r.get("settings", ""), name)
-            groups.setdefault(key, []).append((int(r["seed"]), ratio))
-            print(f"{d} [{name}]: {ratio:.3f}")
+        # the final predictions, and those after each ``measure_at`` count where the run has them
+        files = [(int(r["updates"]), d / "heldout_rewards.npz")]
+        files += sorted((int(f.stem.rsplit("updates", 1)[1]), f) for f in d.glob("heldout_rewards_updates*.npz"))
+        for updates, npz in files:
+            sources = run_sources(npz)
+            names = _source_names(rp, r["env"], sources)
+            for source in [None, *sources] if len(sources) > 1 else [None]:
+                ratio = run_ratio(npz, source)
+                name = "all" if source is None else names[source]
+                key = (r["algo"], r["env"], r["smooth"], updates, r.get("settings", ""), name)
+                groups.setdefault(key, []).append((int(r["seed"]), ratio))
+                print(f"{npz} [{name}]: {ratio:.3f}")
     print("\n| algo | env | smooth | updates | settings | source | runs | predicted / target at events, median [min, max] | per seed |")
     print("|---|---|---|---|---|---|---|---|---|")
     for (algo, env, smooth, updates, settings, name), runs in sorted(groups.items()):
