@@ -1,5 +1,8 @@
 """Crafter through dreamsmooth.envs: specs, achievement unlocks as reward sources."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import torch
@@ -92,3 +95,28 @@ def test_crafter_death_terminates():
     nxt = _act(env, td, 0)
     assert nxt["terminated"].item() and not nxt["truncated"].item()
     assert np.isclose(nxt["reward"].item(), -0.9, atol=0.11)
+
+
+_WORLD_HASH = """
+import hashlib, sys
+if sys.argv[1] == "pure-python":
+    sys.modules["numba"] = None  # opensimplex falls back to its pure-Python noise
+import crafter, opensimplex.internals as osi
+env = crafter.Env(seed=3)
+env.reset()
+compiled = hasattr(osi._noise3, "py_func")
+print(compiled, hashlib.sha1(env._world._mat_map.tobytes()).hexdigest())
+"""
+
+
+def test_crafter_worlds_are_the_same_with_numba_compiled_noise():
+    """numba (an envs dependency) makes opensimplex compile the noise of Crafter's world generation;
+    the generated world must be the one the pure-Python noise gives for the same seed."""
+    out = {}
+    for mode in ("numba", "pure-python"):
+        res = subprocess.run([sys.executable, "-c", _WORLD_HASH, mode], capture_output=True, text=True, timeout=600)
+        assert res.returncode == 0, res.stderr[-2000:]
+        compiled, digest = res.stdout.split()[-2:]
+        out[mode] = (compiled, digest)
+    assert out["numba"][0] == "True" and out["pure-python"][0] == "False"
+    assert out["numba"][1] == out["pure-python"][1]
