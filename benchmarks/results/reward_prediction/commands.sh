@@ -143,3 +143,21 @@ nice python benchmarks/reward_prediction.py -m algo=dreamer env=robodesk smooth=
     $RD2 updates=2000 hydra.sweep.dir=$OUT/robodesk_v2_dreamer hydra.launcher.n_jobs=1
 python benchmarks/results/reward_prediction/event_ratio.py $OUT/robodesk_v2_*
 python benchmarks/reward_prediction.py summarize $OUT
+
+# --- session 11: the budget. The same version-2 data, one seed per kernel, measured after several
+# update counts within one run (measure_at: random states restored after each measurement, so a
+# point equals a run of that length: the 2000-update points equal the session-10 runs exactly).
+python benchmarks/reward_prediction.py -m algo=dreamer env=robodesk smooth=none,gaussian seed=0 \
+    $RD2 updates=8000 "measure_at=[1000,2000,3000,4000,6000]" \
+    hydra.sweep.dir=$OUT/robodesk_v2_dreamer_updates8000 hydra.launcher.n_jobs=2
+nice python benchmarks/reward_prediction.py -m algo=tdmpc env=robodesk smooth=none,gaussian seed=0 \
+    $RD2 updates=3000 "measure_at=[100,300,1000,2000]" \
+    hydra.sweep.dir=$OUT/robodesk_v2_tdmpc_updates3000 hydra.launcher.n_jobs=1
+python benchmarks/reward_prediction.py -m algo=tdmpc2 env=robodesk smooth=none,gaussian seed=0 \
+    $RD2 updates=4000 "measure_at=[300,1000,2000]" \
+    hydra.sweep.dir=$OUT/robodesk_v2_tdmpc2_updates4000 hydra.launcher.n_jobs=2
+python benchmarks/reward_prediction.py -m algo=dreamer env=robodesk smooth=none,gaussian seed=1 \
+    $RD2 updates=6000 "measure_at=[1000,2000,3000,4000]" \
+    hydra.sweep.dir=$OUT/robodesk_v2_dreamer_updates6000_seed1 hydra.launcher.n_jobs=2
+python benchmarks/results/reward_prediction/event_ratio.py $OUT/robodesk_v2_*_updates*
+python benchmarks/reward_prediction.py summarize $OUT   # + "Rate against updates" table, plots/rate_by_updates.png

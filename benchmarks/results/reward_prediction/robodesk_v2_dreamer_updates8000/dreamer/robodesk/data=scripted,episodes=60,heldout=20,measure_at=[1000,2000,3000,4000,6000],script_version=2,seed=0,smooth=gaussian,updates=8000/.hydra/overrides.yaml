@@ -1,0 +1,11 @@
+- algo=dreamer
+- env=robodesk
+- smooth=gaussian
+- seed=0
+- data=scripted
+- script_version=2
+- episodes=60
+- heldout=20
+- data_cache=runs/rp_cache
+- updates=8000
+- measure_at=[1000,2000,3000,4000,6000]
