@@ -461,7 +461,7 @@ def study(cfg, run_dir) -> list[dict]:
             curve += rows_i
             save_heldout(run_dir / f"heldout_rewards_updates{i + 1}.npz", held_i)
             print(f"after {i + 1} updates ({time.perf_counter() - t1:.0f} s): "
-                  + ", ".join(f"{r['source']} rate {_fmt(r['rate'])}" for r in curve if r["updates"] == i + 1), flush=True)
+                  + ", ".join(f"{r['source']} rate {_fmt(r['rate'])}" for r in rows_i), flush=True)
     t_train = time.perf_counter() - t1
 
     held, rows = measure(int(cfg.updates))
@@ -548,11 +548,11 @@ def rows_by_run(run_dirs, filename: str = "rates.csv") -> list[dict]:
     out, flats = [], []
     for d in run_dirs:
         d = pathlib.Path(d)
+        if not (d / filename).exists():
+            continue
         cfg = OmegaConf.load(d / "config.yaml")
         label = plot.method_label(cfg)
         flat = {k: v for k, v in plot._flat_config(cfg).items() if k.split(".")[0] not in NOT_STUDY_SETTINGS}
-        if not (d / filename).exists():
-            continue
         with open(d / filename, newline="") as f:
             for r in csv.DictReader(f):
                 for c in ("rate", "rate_within_k", "false_positive_rate", "reward_mse", "event_mse"):
