@@ -541,10 +541,15 @@ def rows_by_run(run_dirs, filename: str = "rates.csv") -> list[dict]:
     """Rows of the ``filename`` files (``rates.csv`` or ``rates_by_updates.csv``) of ``run_dirs``, each with its method label (the paper's
     names, :func:`plot.method_label` of the run's config) and ``settings``: the config keys whose
     values differ among the runs of the same algo, env, data, updates and kernel (e.g.
-    ``algo.model_nll_beta=0.5``), so that two configurations are never pooled as seeds."""
+    ``algo.model_nll_beta=0.5``), so that two configurations are never pooled as seeds. In
+    ``rates_by_updates.csv`` each row's ``updates`` is the point's own count, so there a run's
+    final ``updates`` is not a setting: a 2000-update point of an 8000-update run pools with the
+    same point of a 4000-update run (the measurement restores the random states, so the two are
+    what a 2000-update run measures)."""
     from omegaconf import OmegaConf
 
     plot = harness._plot_module()
+    ignored = NOT_STUDY_SETTINGS + (() if filename == "rates.csv" else ("updates",))
     out, flats = [], []
     for d in run_dirs:
         d = pathlib.Path(d)
@@ -552,7 +557,7 @@ def rows_by_run(run_dirs, filename: str = "rates.csv") -> list[dict]:
             continue
         cfg = OmegaConf.load(d / "config.yaml")
         label = plot.method_label(cfg)
-        flat = {k: v for k, v in plot._flat_config(cfg).items() if k.split(".")[0] not in NOT_STUDY_SETTINGS}
+        flat = {k: v for k, v in plot._flat_config(cfg).items() if k.split(".")[0] not in ignored}
         with open(d / filename, newline="") as f:
             for r in csv.DictReader(f):
                 for c in ("rate", "rate_within_k", "false_positive_rate", "reward_mse", "event_mse"):

@@ -193,6 +193,17 @@ def test_measure_at_gives_the_rates_of_shorter_runs_and_leaves_the_final_rows_un
     assert sorted(mid.files) == sorted(short.files) and all(np.array_equal(mid[k], short[k]) for k in mid.files)
     text = rp.summarize(tmp_path).read_text()
     assert "## Rate against updates" in text and (tmp_path / "plots" / "rate_by_updates.png").exists()
+    # a run of another length pools with this one at the point both measured (its final count is the
+    # curve's axis, not a setting), while the final-rate table keeps the two lengths in their own rows
+    rp.study(make_cfg(*base, "updates=8", "measure_at=[4]"), tmp_path / "curve8")
+    dirs = rp.find_run_dirs(tmp_path)
+    at4 = [r for r in rp.rows_by_run(dirs, "rates_by_updates.csv") if r["updates"] == "4" and r["source"] == "all"]
+    assert len(at4) == 2 and {r["method"] for r in at4} == {"DreamSmooth-Gaussian"}
+    assert all(r["settings"] == "" for r in at4)
+    finals = [r for r in rp.rows_by_run(dirs) if r["source"] == "all"]
+    assert sorted((int(r["updates"]), r["settings"]) for r in finals) == [(8, ""), (8, ""), (12, ""), (12, "")]
+    table_rows = [line for line in rp.summary_table(finals).splitlines() if "| all |" in line]
+    assert [line.split(" | ")[3] for line in table_rows] == ["8", "12"]
     for bad in ("measure_at=[0]", "measure_at=[12]", "measure_at=5", "measure_at=[2.5]"):
         with pytest.raises(harness.ConfigError, match="measure_at"):
             rp.study(make_cfg(*base, "updates=12", bad), tmp_path / "bad")
