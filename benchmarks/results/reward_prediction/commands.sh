@@ -161,3 +161,18 @@ python benchmarks/reward_prediction.py -m algo=dreamer env=robodesk smooth=none,
     hydra.sweep.dir=$OUT/robodesk_v2_dreamer_updates6000_seed1 hydra.launcher.n_jobs=2
 python benchmarks/results/reward_prediction/event_ratio.py $OUT/robodesk_v2_*_updates*
 python benchmarks/reward_prediction.py summarize $OUT   # + "Rate against updates" table, plots/rate_by_updates.png
+
+# --- session 12: the budget curves at 3 seeds (seeds 1-2 of TD-MPC and TD-MPC2, seed 2 of DreamerV3
+# to 4000 updates; seeds 0-1 above). results.md "Rate against updates" pools the seeds per point.
+python benchmarks/reward_prediction.py -m algo=tdmpc env=robodesk smooth=none,gaussian seed=1,2 \
+    $RD2 updates=3000 "measure_at=[100,300,1000,2000]" \
+    hydra.sweep.dir=$OUT/robodesk_v2_tdmpc_updates3000_seeds12 hydra.launcher.n_jobs=1
+python benchmarks/reward_prediction.py -m algo=tdmpc2 env=robodesk smooth=none,gaussian seed=1,2 \
+    $RD2 updates=4000 "measure_at=[300,1000,2000]" \
+    hydra.sweep.dir=$OUT/robodesk_v2_tdmpc2_updates4000_seeds12 hydra.launcher.n_jobs=1
+# (session 12 ran the two kernels of this one as two processes side by side, smooth=none and smooth=gaussian)
+python benchmarks/reward_prediction.py -m algo=dreamer env=robodesk smooth=none,gaussian seed=2 \
+    $RD2 updates=4000 "measure_at=[1000,2000,3000]" \
+    hydra.sweep.dir=$OUT/robodesk_v2_dreamer_updates4000_seed2 hydra.launcher.n_jobs=2
+python benchmarks/results/reward_prediction/event_ratio.py $OUT/robodesk_v2_*_updates*
+python benchmarks/reward_prediction.py summarize $OUT

@@ -1,0 +1,11 @@
+- algo=tdmpc
+- env=robodesk
+- smooth=none
+- seed=2
+- data=scripted
+- script_version=2
+- episodes=60
+- heldout=20
+- data_cache=runs/rp_cache
+- updates=3000
+- measure_at=[100,300,1000,2000]
