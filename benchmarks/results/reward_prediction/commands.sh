@@ -176,3 +176,12 @@ python benchmarks/reward_prediction.py -m algo=dreamer env=robodesk smooth=none,
     hydra.sweep.dir=$OUT/robodesk_v2_dreamer_updates4000_seed2 hydra.launcher.n_jobs=2
 python benchmarks/results/reward_prediction/event_ratio.py $OUT/robodesk_v2_*_updates*
 python benchmarks/reward_prediction.py summarize $OUT
+# MBPO (its own NLL, algo.model_nll_beta=0.0, the paper's loss) against the budget, seeds 0-2
+python benchmarks/reward_prediction.py -m algo=mbpo env=robodesk smooth=none,gaussian seed=0 algo.model_nll_beta=0.0 \
+    $RD2 updates=2000 "measure_at=[300,1000]" \
+    hydra.sweep.dir=$OUT/robodesk_v2_mbpo_updates2000 hydra.launcher.n_jobs=2
+python benchmarks/reward_prediction.py -m algo=mbpo env=robodesk smooth=none,gaussian seed=1,2 algo.model_nll_beta=0.0 \
+    $RD2 updates=2000 "measure_at=[300,1000]" \
+    hydra.sweep.dir=$OUT/robodesk_v2_mbpo_updates2000_seeds12 hydra.launcher.n_jobs=2
+python benchmarks/results/reward_prediction/event_ratio.py $OUT/robodesk_v2_mbpo_updates2000*
+python benchmarks/reward_prediction.py summarize $OUT

@@ -1,0 +1,12 @@
+- algo=mbpo
+- env=robodesk
+- smooth=gaussian
+- seed=1
+- algo.model_nll_beta=0.0
+- data=scripted
+- script_version=2
+- episodes=60
+- heldout=20
+- data_cache=runs/rp_cache
+- updates=2000
+- measure_at=[300,1000]
