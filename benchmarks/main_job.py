@@ -7,8 +7,9 @@
 
 It runs one harness sweep (``benchmarks/run.py -m``) of ``smooth=none,gaussian`` with the joblib
 launcher, two jobs at once (one per core of a 2-core CPU), each with one torch thread, defaults:
-TD-MPC2 tiny (``algo=tdmpc2``) on DMC cartpole-balance with the sparse reward, 8000 agent steps,
-evaluated every 2000 on 2 episodes. Then it draws the sweep with ``benchmarks/plot.py`` (one
+TD-MPC (2022) tiny (``algo=tdmpc``) on DMC ball_in_cup-catch (reward 1 only while the ball is in
+the cup), 8000 agent steps, evaluated every 2000 on 2 episodes. The task is the sparse one where
+the CPU sweeps (``benchmarks/results/cpu_learning_sweeps/``) separated the two kernels most. Then it draws the sweep with ``benchmarks/plot.py`` (one
 ``learning_curves.png`` overlaying both methods, the reward-prediction bars) and writes
 ``<out>/results.md``: for each method the evaluation return and the sparse-reward prediction rate
 (``eval/rate/all``: events predicted at their step, predicted > 0.5 x the training target) at every
@@ -29,7 +30,7 @@ if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
 #: the comparison: everything but the smoothing is shared
-DEFAULTS = ("algo=tdmpc2", "env=dmc-cartpole-balance_sparse", "seed=0", "steps=8000", "eval_every=2000",
+DEFAULTS = ("algo=tdmpc", "env=dmc-ball_in_cup-catch", "seed=0", "steps=8000", "eval_every=2000",
             "eval_episodes=2")
 KERNELS = "none,gaussian"
 

@@ -1,33 +1,49 @@
 algo:
-  name: tdmpc2
-  entry: dreamsmooth.backends.tdmpc2:train
+  name: tdmpc
+  entry: dreamsmooth.backends.tdmpc:train
   preset: tiny
   observations:
   - observation
   - pixels
   latent_dim: null
-  mlp_dim: null
   enc_dim: null
+  mlp_dim: null
   num_channels: null
-  num_q: null
+  frame_stack: null
+  shift_pad: null
   horizon: null
+  horizon_schedule: null
+  std_schedule: null
+  min_std: null
+  max_std: null
+  iterations: null
   num_samples: null
   num_elites: null
   num_pi_trajs: null
-  iterations: null
   temperature: null
+  momentum: null
   batch_size: null
   lr: null
-  update_ratio: null
+  reward_coef: null
+  value_coef: null
+  consistency_coef: null
+  rho: null
+  grad_clip_norm: null
+  tau: null
+  update_freq: null
+  discount: null
+  per: null
+  per_alpha: null
+  per_beta: null
+  per_eps: null
+  buffer_size: null
   seed_steps: null
   pretrain_updates: null
+  update_ratio: null
   collect_steps: null
-  buffer_size: null
-  discount: null
-  episodic: null
   num_envs: null
 env:
-  name: dmc-cartpole-balance_sparse
+  name: dmc-ball_in_cup-catch
   options: {}
 smooth:
   kernel: gaussian
@@ -35,6 +51,10 @@ smooth:
   gamma: 1.0
   boundary: return_preserving
 seed: 0
+replay:
+  oversample_sparse: 0.0
+  sparse_threshold: 50
+  sparse_reward: smoothed
 steps: 8000
 eval_every: 2000
 eval_episodes: 2
@@ -43,6 +63,7 @@ checkpoint_minutes: 5
 log_every: 1000
 device: cpu
 logger: csv
+video: auto
 threads: 1
 progress: false
 plot: true

@@ -1,5 +1,5 @@
-- algo=tdmpc2
-- env=dmc-cartpole-balance_sparse
+- algo=tdmpc
+- env=dmc-ball_in_cup-catch
 - seed=0
 - steps=8000
 - eval_every=2000

@@ -126,8 +126,8 @@ hydra:
     - hydra.launcher.n_jobs=2
     - hydra.mode=MULTIRUN
     task:
-    - algo=tdmpc2
-    - env=dmc-cartpole-balance_sparse
+    - algo=tdmpc
+    - env=dmc-ball_in_cup-catch
     - seed=0
     - steps=8000
     - eval_every=2000
@@ -154,6 +154,7 @@ hydra:
         - steps
         - device
         - logger
+        - video
         - threads
         - progress
         - plot
@@ -178,8 +179,8 @@ hydra:
     output_dir: /work/main/benchmarks/results/main_job/none
     choices:
       smooth: none
-      env: dmc-cartpole-balance_sparse
-      algo: tdmpc2
+      env: dmc-ball_in_cup-catch
+      algo: tdmpc
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default
