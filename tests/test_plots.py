@@ -156,3 +156,37 @@ def test_an_algo_setting_off_its_conf_default_is_named_even_without_a_run_beside
     assert list(hand) == ["MBPO [algo.model_nll_beta=0.5]"]
     robodesk = plot._methods([r for r in runs if r.cfg.env.name == "robodesk"])
     assert set(robodesk) == {"MBPO", "MBPO [algo.model_nll_beta=0.5]"}  # null is the conf default
+
+
+def test_ball_in_cup_starts_tells_a_start_in_the_cup_from_a_catch(tmp_path, capsys):
+    """Hand-made curves: episode 0 rewarded from step 0 (started in the cup), episode 1 from step
+    12 (a catch), episode 2 from step 3 (in the cup before --early 10), episode 3 never."""
+    import importlib.util
+
+    path = BENCH / "results" / "cpu_learning_sweeps" / "ball_in_cup_starts.py"
+    spec = importlib.util.spec_from_file_location("ball_in_cup_starts", path)
+    starts = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(starts)
+    run = tmp_path / "run"
+    (run / "curves").mkdir(parents=True)
+    (run / "config.yaml").write_text("env:\n  name: dmc-ball_in_cup-catch\n")
+    raw = np.zeros((4, 20))
+    raw[0, :] = 2.0
+    raw[1, 12:] = 2.0
+    raw[2, 3:] = 1.0
+    for ep in range(4):
+        np.savez(run / "curves" / f"step000008000_ep{ep}.npz", raw=raw[ep], predicted=raw[ep])
+    other = tmp_path / "other"  # a run of another env is not read
+    (other / "curves").mkdir(parents=True)
+    (other / "config.yaml").write_text("env:\n  name: dmc-cartpole-balance\n")
+    np.savez(other / "curves" / "step000008000_ep0.npz", raw=np.ones(5))
+
+    assert [e[3] for e in starts.episodes(run)] == [0, 12, 3, None]
+    assert starts.main([str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "40@0, 16@12, 17@3, 0@-" in out
+    assert "1 of 4 episodes caught at step >= 10, mean return over all 18.25" in out
+    assert "'starts in cup': 1" in out and "'caught': 1" in out and "'in cup before step 10': 1" in out
+    assert "other" not in out
+    with pytest.raises(SystemExit, match="--early"):
+        starts.main(["--early", "x", str(tmp_path)])
