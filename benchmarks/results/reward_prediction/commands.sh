@@ -185,3 +185,18 @@ python benchmarks/reward_prediction.py -m algo=mbpo env=robodesk smooth=none,gau
     hydra.sweep.dir=$OUT/robodesk_v2_mbpo_updates2000_seeds12 hydra.launcher.n_jobs=2
 python benchmarks/results/reward_prediction/event_ratio.py $OUT/robodesk_v2_mbpo_updates2000*
 python benchmarks/reward_prediction.py summarize $OUT
+
+# --- session 13: Crafter with 6x the held-out events (96 random episodes, 32 held out: 61 achievement
+# events of 6 kinds), 3 seeds, 1000 updates (rates also at 300). The warm run fills the data cache once.
+CRAFTER96="episodes=96 heldout=32 data_cache=runs/rp_cache"
+python benchmarks/reward_prediction.py algo=dreamer env=crafter smooth=none $CRAFTER96 updates=1 plot=false \
+    hydra.run.dir=runs/rp_cache/warm_crafter96
+python benchmarks/reward_prediction.py -m algo=dreamer env=crafter smooth=none,gaussian seed=0,1,2 \
+    $CRAFTER96 updates=1000 "measure_at=[300]" \
+    hydra.sweep.dir=$OUT/crafter_e96_updates1000 hydra.launcher.n_jobs=2
+# seed 0 to 3000 updates (the 1000-update point must equal the run above: measure_at keeps the random states)
+python benchmarks/reward_prediction.py -m algo=dreamer env=crafter smooth=none,gaussian seed=0 \
+    $CRAFTER96 updates=3000 "measure_at=[1000,2000]" \
+    hydra.sweep.dir=$OUT/crafter_e96_updates3000 hydra.launcher.n_jobs=2
+python benchmarks/results/reward_prediction/event_ratio.py $OUT/crafter_e96_updates1000 $OUT/crafter_e96_updates3000
+python benchmarks/reward_prediction.py summarize $OUT
