@@ -8,8 +8,10 @@
 It runs one harness sweep (``benchmarks/run.py -m``) of ``smooth=none,gaussian`` with the joblib
 launcher, two jobs at once (one per core of a 2-core CPU), each with one torch thread, defaults:
 TD-MPC (2022) tiny (``algo=tdmpc``) on DMC ball_in_cup-catch (reward 1 only while the ball is in
-the cup), 8000 agent steps, evaluated every 2000 on 2 episodes. The task is the sparse one where
-the CPU sweeps (``benchmarks/results/cpu_learning_sweeps/``) separated the two kernels most. Then it draws the sweep with ``benchmarks/plot.py`` (one
+the cup), 8000 agent steps, evaluated every 2000 on 2 episodes: the sparse task where the CPU
+sweeps' final returns looked most separated (``benchmarks/results/cpu_learning_sweeps/README.md``,
+which also says how much of that was episodes starting with the ball in the cup). Then it draws
+the sweep with ``benchmarks/plot.py`` (one
 ``learning_curves.png`` overlaying both methods, the reward-prediction bars) and writes
 ``<out>/results.md``: for each method the evaluation return and the sparse-reward prediction rate
 (``eval/rate/all``: events predicted at their step, predicted > 0.5 x the training target) at every
