@@ -16,7 +16,8 @@ config groups ``algo=``, ``env=``, ``smooth=``, ``seed=``):
    actions through the loop's :class:`~dreamsmooth.backends.common.collect.EnvStepper`
    (env seed ``data_seed``, so every seed and kernel sees the same episodes); ``data=scripted``
    steps it with the env's scripted controller instead (:func:`dreamsmooth.envs.scripted_policy`:
-   RoboDesk's, with exploration noise ``script_noise``);
+   RoboDesk's hand-written one, Hand's predictive sampling on its own simulator, with exploration
+   noise ``script_noise``);
    ``data=<run dir>`` takes the newest complete episodes of that run's checkpointed replay
    (:func:`~dreamsmooth.backends.common.replay_log.load_run`), with their raw rewards.
    The last ``heldout`` episodes are held out. ``data_cache=<dir>`` keeps the random episodes
@@ -179,6 +180,9 @@ def collected_episodes(env, agent, obs_keys, smoother, n: int, policy=None, chun
 
     from dreamsmooth.backends.common.collect import EnvStepper
 
+    bind = getattr(policy, "bind", None)
+    if bind is not None:  # a controller that plans on the env's own simulator (envs.hand_scripted)
+        bind([env])
     stepper = EnvStepper([env], agent if policy is None else policy, obs_keys, smoother)
     entries, finished, steps = [], 0, 0
     while finished < n:

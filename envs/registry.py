@@ -90,7 +90,7 @@ def paper_smoothing(name: str, kernel: str) -> dict[str, object]:
 
 
 #: Scripted behaviour policies, by env name (the state observation they read): module, class.
-_SCRIPTED = {"robodesk": ("robodesk_scripted", "ScriptedDeskPolicy")}
+_SCRIPTED = {"robodesk": ("robodesk_scripted", "ScriptedDeskPolicy"), "hand": ("hand_scripted", "ScriptedHandPolicy")}
 
 
 def scripted_policy(name: str, **options):

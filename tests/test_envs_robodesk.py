@@ -200,8 +200,8 @@ def test_scripted_policy_bad_input_names_the_problem():
     from dreamsmooth.envs import scripted_policy
     from dreamsmooth.envs.robodesk_scripted import ScriptedDeskPolicy
 
-    with pytest.raises(ValueError, match="no scripted policy for 'hand'; envs with one: robodesk"):
-        scripted_policy("hand")
+    with pytest.raises(ValueError, match="no scripted policy for 'dmc-cartpole-balance'; envs with one: hand, robodesk"):
+        scripted_policy("dmc-cartpole-balance")
     with pytest.raises(ValueError, match="noise must be >= 0"):
         ScriptedDeskPolicy(noise=-1.0)
     with pytest.raises(ValueError, match=r"version must be one of \[1, 2\]"):

@@ -310,6 +310,31 @@ def test_scripted_data_comes_from_the_envs_controller_and_has_its_own_cache_entr
         rp.behaviour_policy(make_cfg("algo=mbpo", "env=spike", "data=scripted"))
 
 
+def test_hand_scripted_data_is_planned_on_the_env_and_replays_exactly():
+    """data=scripted on hand: the collector binds the planner to the env it steps; the planner's
+    rollouts leave that env's simulation alone, so the stored actions replayed on a fresh env of
+    the same seed give the stored observations and rewards."""
+    pytest.importorskip("gymnasium_robotics")
+    from dreamsmooth import RewardSmoother
+    from dreamsmooth.backends.common.loop import make_env
+    from dreamsmooth.envs.hand_scripted import ScriptedHandPolicy
+
+    assert isinstance(rp.behaviour_policy(make_cfg("algo=mbpo", "env=hand", "data=scripted")), ScriptedHandPolicy)
+    policy = ScriptedHandPolicy(noise=0.3, seed=0, samples=2, horizon=2)  # small: the test is about the plumbing
+    (ep,) = rp.collected_episodes(make_env("hand", {}, 5), None, ["observation"], RewardSmoother("none"), 1, policy)
+    assert len(ep) == 301
+    replay = make_env("hand", {}, 5)
+    td = replay.reset()
+    obs = ep.get(("next", "observation"))
+    assert torch.equal(td["observation"], obs[0])  # entry 0 is the reset entry: the first observation
+    for t in range(1, 40):
+        td["action"] = ep.get("action")[t]
+        nxt = replay.step(td)["next"]
+        assert torch.allclose(nxt["observation"], obs[t], atol=1e-6)
+        assert nxt["reward"].item() == pytest.approx(ep.get(("next", "reward"))[t].item(), abs=1e-5)
+        td = nxt
+
+
 def test_event_ratio_is_the_median_over_event_steps_of_predicted_over_target(tmp_path):
     import importlib.util
 

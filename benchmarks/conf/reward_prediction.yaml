@@ -8,7 +8,7 @@ defaults:
   - _self_
 
 seed: 0                 # model initialisation and replay sampling
-data: random            # "random" (uniform random actions), "scripted" (the env's scripted controller) or the path of an earlier run dir of run.py
+data: random            # "random" (uniform random actions), "scripted" (the env's scripted controller: robodesk, hand) or the path of an earlier run dir of run.py
 script_noise: 0.3       # data=scripted: std of the Gaussian noise added to the controller's actions (action units)
 script_version: null    # data=scripted: the controller's version (null: its newest; robodesk 1 = the sessions 8-9 data, task 1 only)
 data_seed: 0            # env seed of the random episodes: the same episodes for every seed and kernel
