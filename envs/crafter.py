@@ -14,9 +14,18 @@ the same step, the first in that order is reported); ("next", "achievements")
 bool [22], the achievements unlocked so far this episode (its value at the last
 step is the episode's unlock record for the Crafter score, the geometric mean
 over achievements of the success rates); ("next", "health") int.
+
+Determinism: crafter 1.8.3 keeps each chunk's creatures in a ``set`` of objects hashed by
+identity, and its spawn/despawn step draws from the world's seeded RNG in that set's iteration
+order, i.e. in memory-address order: the same seed and actions give other episodes in another
+process (danijar/crafter issues 31 and 36). :func:`make` replaces those sets by insertion-ordered
+ones (:class:`InsertionOrderedSet`), so that an env seed fixes the episodes; the dynamics'
+distribution is Crafter's (the order of creatures within a chunk has no meaning).
 """
 
 from __future__ import annotations
+
+import collections
 
 import numpy as np
 import torch
@@ -37,6 +46,44 @@ ACHIEVEMENTS = (
 )
 
 
+class InsertionOrderedSet:
+    """The ``set`` operations crafter's ``World`` uses on its chunks (add, remove, iteration,
+    ``len``, ``in``), iterating in insertion order instead of hash (memory-address) order."""
+
+    def __init__(self):
+        self._items: dict = {}
+
+    def add(self, obj) -> None:
+        self._items[obj] = None
+
+    def remove(self, obj) -> None:
+        del self._items[obj]  # KeyError for a missing object, as set.remove
+
+    def __iter__(self):
+        return iter(list(self._items))
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __contains__(self, obj) -> bool:
+        return obj in self._items
+
+
+def make_world_deterministic(world) -> None:
+    """After every ``world.reset`` (crafter's ``Env.reset`` calls it), the chunks' object sets are
+    :class:`InsertionOrderedSet` s. Raises ``RuntimeError`` if this crafter keeps its chunks otherwise."""
+    if not isinstance(getattr(world, "_chunks", None), collections.defaultdict):
+        raise RuntimeError("this crafter version keeps its chunks otherwise: envs/crafter.py cannot make it deterministic")
+    reset = world.reset
+
+    def ordered_reset(seed=None):
+        reset(seed=seed)
+        world._chunks = collections.defaultdict(InsertionOrderedSet)
+
+    world.reset = ordered_reset
+    world._chunks = collections.defaultdict(InsertionOrderedSet)
+
+
 def achievements() -> list[str]:
     return list(ACHIEVEMENTS)
 
@@ -55,6 +102,7 @@ def _crafter_gymnasium_class():
 
         def __init__(self, *, size: int, length: int, seed: int | None):
             self.env = crafter.Env(size=(size, size), length=length, reward=True, seed=seed)
+            make_world_deterministic(self.env._world)  # noqa: SLF001
             self.observation_space = gym.spaces.Dict(
                 {"pixels": gym.spaces.Box(0, 255, (size, size, 3), np.uint8)}
             )

@@ -120,3 +120,43 @@ def test_crafter_worlds_are_the_same_with_numba_compiled_noise():
         out[mode] = (compiled, digest)
     assert out["numba"][0] == "True" and out["pure-python"][0] == "False"
     assert out["numba"][1] == out["pure-python"][1]
+
+
+def _episodes(env, actions, length):
+    """Pixels and rewards of ``env`` stepped with ``actions``, reset every ``length`` steps."""
+    frames, rewards = [], []
+    td = env.reset()
+    for t, a in enumerate(actions):
+        if t and t % length == 0:
+            td = env.reset()
+        nxt = _act(env, td, int(a))
+        frames.append(nxt["pixels"])
+        rewards.append(nxt["reward"].item())
+        td = nxt
+    return torch.stack(frames), rewards
+
+
+def test_crafter_same_seed_and_actions_give_the_same_episodes():
+    """Upstream crafter iterates each chunk's creatures in memory-address order, so two envs of one
+    seed drift apart once creatures spawn or despawn (danijar/crafter #36); ours must not."""
+    actions = np.random.default_rng(0).integers(0, 17, 900)
+    ref_frames, ref_rewards = _episodes(make("crafter", seed=3, length=300), actions, 300)
+    # other objects allocated in between: other addresses for the second env's creatures
+    ballast = [object() for _ in range(1000)]
+    frames, rewards = _episodes(make("crafter", seed=3, length=300), actions, 300)
+    del ballast
+    assert rewards == ref_rewards
+    assert torch.equal(frames, ref_frames)
+
+
+def test_insertion_ordered_set_keeps_insertion_order_and_set_errors():
+    from dreamsmooth.envs.crafter import InsertionOrderedSet
+
+    s, items = InsertionOrderedSet(), [object() for _ in range(50)]
+    for x in items:
+        s.add(x)
+    s.add(items[0])  # already there: stays first
+    s.remove(items[10])
+    assert list(s) == items[:10] + items[11:] and len(s) == 49 and items[10] not in s and items[11] in s
+    with pytest.raises(KeyError):
+        s.remove(items[10])
