@@ -1,7 +1,7 @@
 """A scripted controller for ``hand`` (state): demonstrations that reach the goal orientations.
 
-Random play on Hand reaches a goal only when an episode happens to start near the first goal
-orientation, and the policies this CPU can train reach hardly any, so the reward-model study
+Random play on Hand, and the policies this CPU can train, rarely reach a goal orientation (3 goals
+in the 64 episodes of the best TD-MPC2 run here), so the reward-model study
 (``benchmarks/reward_prediction.py env=hand data=scripted``) takes its Hand episodes from this
 controller: predictive sampling on the env's own simulator (true dynamics, no learning). At each
 agent step it copies the current MuJoCo state into a scratch ``MjData``, rolls out ``samples``
