@@ -549,16 +549,18 @@ def rows_by_run(run_dirs, filename: str = "rates.csv") -> list[dict]:
     ``rates_by_updates.csv`` each row's ``updates`` is the point's own count, so there a run's
     final ``updates`` is not a setting: a 2000-update point of an 8000-update run pools with the
     same point of a 4000-update run (the measurement restores the random states, so the two are
-    what a 2000-update run measures)."""
+    what a 2000-update run measures). Runs of one configuration whose held-out episodes differ
+    (:func:`heldout_fingerprint`) get ``held-out data <hash>`` in ``settings``."""
     from omegaconf import OmegaConf
 
     plot = harness._plot_module()
     ignored = NOT_STUDY_SETTINGS + (() if filename == "rates.csv" else ("updates",))
-    out, flats = [], []
+    out, flats, prints = [], [], []
     for d in run_dirs:
         d = pathlib.Path(d)
         if not (d / filename).exists():
             continue
+        fingerprint = heldout_fingerprint(d)
         cfg = OmegaConf.load(d / "config.yaml")
         label = plot.method_label(cfg)
         flat = {k: v for k, v in plot._flat_config(cfg).items() if k.split(".")[0] not in ignored}
@@ -570,15 +572,43 @@ def rows_by_run(run_dirs, filename: str = "rates.csv") -> list[dict]:
                 r["events"], r["seed"], r["method"] = int(r["events"]), int(r["seed"]), label
                 out.append(r)
                 flats.append(flat)
+                prints.append(fingerprint)
     groups: dict[tuple, list[int]] = {}
     for i, r in enumerate(out):
         groups.setdefault(_group_key(r), []).append(i)
     for idx in groups.values():
         for i, extra in zip(idx, plot.differing_settings([flats[i] for i in idx])):
             out[i]["settings"] = extra
-            if extra:
-                out[i]["method"] = f"{out[i]['method']} [{extra}]"
+        # the same config on other episodes (an env whose data changed, e.g. Crafter before and after
+        # session 14's determinism fix) is another row too: told apart by the held-out data itself
+        same: dict[str, list[int]] = {}
+        for i in idx:
+            same.setdefault(out[i]["settings"], []).append(i)
+        for members in same.values():
+            if len({prints[i] for i in members}) > 1:
+                for i in members:
+                    tag = f"held-out data {prints[i] or 'unknown'}"
+                    out[i]["settings"] = f"{out[i]['settings']}, {tag}" if out[i]["settings"] else tag
+        for i in idx:
+            if out[i]["settings"]:
+                out[i]["method"] = f"{out[i]['method']} [{out[i]['settings']}]"
     return out
+
+
+def heldout_fingerprint(run_dir) -> str:
+    """8 hex digits of a hash of the held-out episodes' raw rewards and reward sources
+    (``heldout_rewards.npz``); "" when the run has no such file."""
+    import hashlib
+
+    path = pathlib.Path(run_dir) / "heldout_rewards.npz"
+    if not path.exists():
+        return ""
+    h = hashlib.sha256()
+    with np.load(path) as saved:
+        for key in sorted(k for k in saved.files if k.startswith(("raw_", "source_"))):
+            h.update(key.encode())
+            h.update(np.ascontiguousarray(saved[key]).tobytes())
+    return h.hexdigest()[:8]
 
 
 def find_run_dirs(root) -> list[pathlib.Path]:

@@ -169,6 +169,28 @@ def test_end_to_end_on_spike_and_summary(tmp_path):
     assert (tmp_path / "plots" / "reward_prediction_rates.png").exists()
 
 
+def test_summary_keeps_runs_of_one_config_on_other_episodes_apart(tmp_path):
+    """Two runs of one config on the same episodes pool as seeds; a third whose held-out episodes
+    differ (here its saved raw rewards are changed, as another draw of the data would) is its own row."""
+    import shutil
+
+    cfg = make_cfg("algo=mbpo", "env=spike", "smooth=none", "episodes=6", "heldout=2", "updates=20",
+                   "+env.options.length=30", *SMALL_MBPO)
+    rp.study(cfg, tmp_path / "a")
+    rp.study(cfg, tmp_path / "b")
+    assert rp.heldout_fingerprint(tmp_path / "a") == rp.heldout_fingerprint(tmp_path / "b") != ""
+    rows = rp.rows_by_run([tmp_path / "a", tmp_path / "b"])
+    assert [r["settings"] for r in rows] == ["", ""]
+    shutil.copytree(tmp_path / "b", tmp_path / "c")
+    saved = dict(np.load(tmp_path / "c" / "heldout_rewards.npz"))
+    saved["raw_0"] = saved["raw_0"] + 1.0
+    np.savez(tmp_path / "c" / "heldout_rewards.npz", **saved)
+    rows = rp.rows_by_run([tmp_path / d for d in "abc"])
+    tags = [r["settings"] for r in rows]
+    assert tags[0] == tags[1] == f"held-out data {rp.heldout_fingerprint(tmp_path / 'a')}"
+    assert tags[2] == f"held-out data {rp.heldout_fingerprint(tmp_path / 'c')}" != tags[0]
+
+
 def test_measure_at_gives_the_rates_of_shorter_runs_and_leaves_the_final_rows_unchanged(tmp_path):
     # DreamerV3: its reward prediction samples posteriors, so it draws from the global random state
     base = ["algo=dreamer", "algo.preset=tiny", "env=spike", "smooth=gaussian", "episodes=6", "heldout=2",
