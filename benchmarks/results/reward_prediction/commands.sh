@@ -200,3 +200,39 @@ python benchmarks/reward_prediction.py -m algo=dreamer env=crafter smooth=none,g
     hydra.sweep.dir=$OUT/crafter_e96_updates3000 hydra.launcher.n_jobs=2
 python benchmarks/results/reward_prediction/event_ratio.py $OUT/crafter_e96_updates1000 $OUT/crafter_e96_updates3000
 python benchmarks/reward_prediction.py summarize $OUT
+
+# --- session 14: Hand with demonstrations from a planner on the simulator (envs/hand_scripted.py:
+# predictive sampling, 16 sequences x 6 steps, noise 0.3); 48 episodes of env seed 0, the last 16
+# held out (15 held-out goals: goal_0 9, goal_1 6; 33 in training). The data takes about 30 min (one process).
+HANDS="data=scripted episodes=48 heldout=16 data_cache=runs/rp_cache"
+nice python benchmarks/reward_prediction.py algo=tdmpc2 env=hand smooth=none $HANDS updates=1 plot=false \
+    hydra.run.dir=runs/rp_cache/warm_hand_scripted
+nice python benchmarks/reward_prediction.py -m algo=tdmpc env=hand smooth=none,gaussian seed=0,1,2 $HANDS \
+    updates=1000 "measure_at=[100,300]" hydra.sweep.dir=$OUT/hand_scripted_tdmpc hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=mbpo env=hand smooth=none,gaussian seed=0,1,2 $HANDS \
+    algo.model_nll_beta=0.0 updates=1000 "measure_at=[300]" hydra.sweep.dir=$OUT/hand_scripted_mbpo hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=tdmpc2 env=hand smooth=none,gaussian seed=0,1,2 $HANDS \
+    updates=2000 "measure_at=[300,1000]" hydra.sweep.dir=$OUT/hand_scripted_tdmpc2 hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=dreamer env=hand smooth=none,gaussian seed=0 $HANDS \
+    updates=2000 "measure_at=[1000]" hydra.sweep.dir=$OUT/hand_scripted_dreamer hydra.launcher.n_jobs=1
+# TD-MPC's budget check (its 1000-update runs above predict little with either kernel)
+nice python benchmarks/reward_prediction.py -m algo=tdmpc env=hand smooth=none,gaussian seed=0,1,2 $HANDS \
+    updates=4000 "measure_at=[2000]" hydra.sweep.dir=$OUT/hand_scripted_tdmpc_updates4000 hydra.launcher.n_jobs=1
+python benchmarks/results/reward_prediction/event_ratio.py $OUT/hand_scripted_tdmpc $OUT/hand_scripted_tdmpc_updates4000 \
+    $OUT/hand_scripted_mbpo $OUT/hand_scripted_tdmpc2 $OUT/hand_scripted_dreamer
+
+# Crafter, deterministic since session 14 (envs/crafter.py: upstream's creature order was memory-address
+# order, so the data of sessions 5-13 cannot be regenerated exactly): all four kernels on the same
+# 96 episodes (64 trained on, 32 held out), seed 0, to 3000 updates
+nice python benchmarks/reward_prediction.py algo=dreamer env=crafter smooth=none $CRAFTER96 updates=1 plot=false \
+    hydra.run.dir=runs/rp_cache/warm_crafter96_deterministic
+nice python benchmarks/reward_prediction.py -m algo=dreamer env=crafter smooth=none,gaussian,uniform,ema seed=0 \
+    $CRAFTER96 updates=3000 "measure_at=[1000,2000]" \
+    hydra.sweep.dir=$OUT/crafter_deterministic_e96_updates3000 hydra.launcher.n_jobs=2
+# none and gaussian, seeds 1 and 2 (two at a time, about 20 min per run here)
+nice python benchmarks/reward_prediction.py -m algo=dreamer env=crafter smooth=none,gaussian seed=1,2 \
+    $CRAFTER96 updates=3000 "measure_at=[1000,2000]" \
+    hydra.sweep.dir=$OUT/crafter_deterministic_e96_updates3000_seeds12 hydra.launcher.n_jobs=2
+python benchmarks/results/reward_prediction/event_ratio.py $OUT/crafter_deterministic_e96_updates3000 \
+    $OUT/crafter_deterministic_e96_updates3000_seeds12
+python benchmarks/reward_prediction.py summarize $OUT

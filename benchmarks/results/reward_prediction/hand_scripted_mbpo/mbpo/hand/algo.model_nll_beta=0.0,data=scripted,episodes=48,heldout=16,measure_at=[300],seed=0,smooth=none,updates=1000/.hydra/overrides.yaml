@@ -1,0 +1,11 @@
+- algo=mbpo
+- env=hand
+- smooth=none
+- seed=0
+- data=scripted
+- episodes=48
+- heldout=16
+- data_cache=runs/rp_cache
+- algo.model_nll_beta=0.0
+- updates=1000
+- measure_at=[300]

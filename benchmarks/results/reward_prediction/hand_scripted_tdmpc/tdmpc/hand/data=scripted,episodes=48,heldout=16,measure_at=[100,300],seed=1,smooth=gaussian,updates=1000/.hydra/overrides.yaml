@@ -1,0 +1,10 @@
+- algo=tdmpc
+- env=hand
+- smooth=gaussian
+- seed=1
+- data=scripted
+- episodes=48
+- heldout=16
+- data_cache=runs/rp_cache
+- updates=1000
+- measure_at=[100,300]

@@ -1,0 +1,10 @@
+- algo=tdmpc
+- env=hand
+- smooth=gaussian
+- seed=1
+- data=scripted
+- episodes=48
+- heldout=16
+- data_cache=runs/rp_cache
+- updates=4000
+- measure_at=[2000]
