@@ -102,7 +102,10 @@ class ScriptedHandPolicy:
     device = torch.device("cpu")
     version = 1
 
-    def __init__(self, noise: float = 0.0, seed: int = 0, samples: int = 16, horizon: int = 6, sigma: float = 0.3):
+    def __init__(self, noise: float = 0.0, seed: int = 0, samples: int = 16, horizon: int = 6, sigma: float = 0.3,
+                 version: int = 1):
+        if version != self.version:  # the one version so far (benchmarks/reward_prediction.py's script_version)
+            raise ValueError(f"version must be 1 (the only Hand controller), got {version!r}")
         if not noise >= 0:
             raise ValueError(f"noise must be >= 0 (action units), got {noise!r}")
         if not (isinstance(samples, int) and samples >= 2):

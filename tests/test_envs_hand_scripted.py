@@ -88,7 +88,8 @@ def test_controller_needs_bind_and_a_hand_env():
 
 
 @pytest.mark.parametrize("kwargs, name", [({"noise": -0.1}, "noise"), ({"samples": 1}, "samples"),
-                                          ({"horizon": 0}, "horizon"), ({"sigma": 0.0}, "sigma")])
+                                          ({"horizon": 0}, "horizon"), ({"sigma": 0.0}, "sigma"),
+                                          ({"version": 2}, "version")])
 def test_controller_rejects_bad_settings_by_name(kwargs, name):
     with pytest.raises(ValueError, match=name):
         ScriptedHandPolicy(**kwargs)
