@@ -100,7 +100,7 @@ class ScriptedHandPolicy:
     """
 
     device = torch.device("cpu")
-    version = 1
+    version = 1  # reward_prediction's data cache keys on it and the noise: raise it when the planner changes
 
     def __init__(self, noise: float = 0.0, seed: int = 0, samples: int = 16, horizon: int = 6, sigma: float = 0.3,
                  version: int = 1):
