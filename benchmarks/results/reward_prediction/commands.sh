@@ -236,3 +236,9 @@ nice python benchmarks/reward_prediction.py -m algo=dreamer env=crafter smooth=n
 python benchmarks/results/reward_prediction/event_ratio.py $OUT/crafter_deterministic_e96_updates3000 \
     $OUT/crafter_deterministic_e96_updates3000_seeds12
 python benchmarks/reward_prediction.py summarize $OUT
+
+# the dense control for DreamerV3, seeds 1 and 2 (seed 0: ${DENSE}_dreamer_updates2000, session 7)
+nice python benchmarks/reward_prediction.py -m algo=dreamer env=dmc-cartpole-balance smooth=none,gaussian seed=1,2 \
+    episodes=24 heldout=8 updates=2000 data_cache=runs/rp_cache \
+    hydra.sweep.dir=$OUT/dmc-cartpole-balance_dreamer_updates2000_seeds12 hydra.launcher.n_jobs=2
+python benchmarks/reward_prediction.py summarize $OUT
