@@ -21,7 +21,10 @@ config groups ``algo=``, ``env=``, ``smooth=``, ``seed=``):
    ``data=<run dir>`` takes the newest complete episodes of that run's checkpointed replay
    (:func:`~dreamsmooth.backends.common.replay_log.load_run`), with their raw rewards.
    The last ``heldout`` episodes are held out. ``data_cache=<dir>`` keeps the random episodes
-   there, so that the runs of a sweep collect them once.
+   there, so that the runs of a sweep collect them once. ``export_demos=<file.pt>`` also writes
+   all ``episodes`` (raw rewards) as a demonstration file for the training loop
+   (``algo.demos=<file.pt>``, :mod:`dreamsmooth.backends.common.demos`), e.g. Hand's planner
+   episodes for MBPO's demonstration pre-training.
 3. Training: the training episodes go into the loop's replay
    (:func:`~dreamsmooth.backends.common.replay.make_replay`, the ``smooth`` kernel on its write
    path), then ``updates`` updates through the loop's own update step
@@ -429,6 +432,11 @@ def study(cfg, run_dir) -> list[dict]:
         episodes = run_episodes(data, int(cfg.episodes))
     if data != "random":  # actions not drawn from this env's own spec
         check_actions(env, episodes)
+    if cfg.get("export_demos"):
+        from dreamsmooth.backends.common import demos
+
+        path = demos.save(cfg.export_demos, [demos.episode_from_entries(ep, spec.obs_keys) for ep in episodes])
+        print(f"reward_prediction: {len(episodes)} episodes written to {path} (for algo.demos=)")
     train_eps, test_eps = episodes[: -int(cfg.heldout)], episodes[-int(cfg.heldout):]
     t_data = time.perf_counter() - t0
 
@@ -534,7 +542,7 @@ def run_results_md(rows: list[dict], summary: dict, cfg) -> str:
 
 
 #: config keys that do not change what a study run measures, besides plot.NOT_SETTINGS
-NOT_STUDY_SETTINGS = ("data_cache", "measure_at")
+NOT_STUDY_SETTINGS = ("data_cache", "measure_at", "export_demos")
 
 
 def _group_key(r: dict) -> tuple:

@@ -357,6 +357,37 @@ def test_hand_scripted_data_is_planned_on_the_env_and_replays_exactly():
         td = nxt
 
 
+def test_export_demos_writes_the_episodes_as_a_demonstration_file_that_replays_on_the_env(tmp_path):
+    """export_demos=<file>: the study's episodes in the loop's demonstration file format; loaded back
+    by demos.load, their actions replayed on a fresh env of the data seed (one env, reset after each
+    episode, as the collector steps it) give the stored observations and raw rewards."""
+    from dreamsmooth.backends.common import demos
+    from dreamsmooth.backends.common.loop import make_env
+
+    path = tmp_path / "demos" / "spike.pt"
+    cfg = make_cfg("algo=mbpo", "env=spike", "smooth=gaussian", "episodes=3", "heldout=1", "updates=2", "plot=false",
+                   "+env.options.length=30", f"export_demos={path}", *SMALL_MBPO)
+    rp.study(cfg, tmp_path / "run")
+    eps = demos.load(demos.DemoSource(str(path), 10), ["observation"])
+    assert len(eps) == 3 and demos.entries_needed(eps) == 3 * 31
+    env = make_env("spike", {"length": 30}, 0)
+    hits = 0
+    for ep in eps:
+        td = env.reset()
+        assert torch.equal(td["observation"], ep["observation"][0])
+        for t in range(30):
+            td["action"] = ep["action"][t]
+            nxt = env.step(td)["next"]
+            assert torch.equal(nxt["observation"], ep["observation"][t + 1])
+            assert nxt["reward"].item() == ep["reward"][t].item()  # raw, though the study smoothed
+            hits += int(nxt["reward"].item() > 0)
+            td = nxt
+        assert bool(nxt["done"].item())
+    assert hits > 0  # the check covers reward steps, not only zeros
+    with pytest.raises(ValueError, match="must end in .pt"):
+        demos.save(tmp_path / "demos.npz", eps)
+
+
 def test_event_ratio_is_the_median_over_event_steps_of_predicted_over_target(tmp_path):
     import importlib.util
 

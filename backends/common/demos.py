@@ -114,14 +114,36 @@ def _from_run(run_dir: pathlib.Path, obs_keys) -> list[dict]:
             end += 1
         if end >= n or reset[end] or not done[end] or stream[end] != stream[start] or step[end] != step[end - 1] + 1:
             continue  # incomplete: cut by the buffer's end or the replay's overwrite
-        steps = data[start + 1:end + 1]
-        ep = {k: torch.cat([data[start].get(("next", k)).unsqueeze(0), steps.get(("next", k))]) for k in obs_keys}
-        ep.update(action=steps.get("action"), reward=steps.get(raw_key).reshape(-1),
-                  terminated=steps.get(("next", "terminated")).reshape(len(steps), -1).any(-1))
-        if ("next", "reward_source") in steps.keys(True):
-            ep["reward_source"] = steps.get(("next", "reward_source")).reshape(-1)
-        episodes.append(ep)
+        episodes.append(episode_from_entries(data[start:end + 1], obs_keys, raw_key))
     return episodes
+
+
+def episode_from_entries(entries: TensorDictBase, obs_keys, raw_key=("next", "reward")) -> dict:
+    """One complete episode in the replay layout, ``[T + 1]`` entries (its reset entry, then its
+    ``T`` steps in order), as a dict of the file format (module docstring). ``raw_key`` holds the
+    raw rewards (``("next", "reward_raw")`` in a smoothing run's replay)."""
+    steps = entries[1:]
+    ep = {k: torch.cat([entries[0].get(("next", k)).unsqueeze(0), steps.get(("next", k))]) for k in obs_keys}
+    ep.update(action=steps.get("action"), reward=steps.get(raw_key).reshape(-1),
+              terminated=steps.get(("next", "terminated")).reshape(len(steps), -1).any(-1))
+    if ("next", "reward_source") in steps.keys(True):
+        ep["reward_source"] = steps.get(("next", "reward_source")).reshape(-1)
+    return ep
+
+
+def save(path, episodes: list[dict]) -> pathlib.Path:
+    """Write ``episodes`` (dicts of the file format) to ``path`` (a ``.pt`` file, replaced
+    atomically) for ``algo.demos=<path>``."""
+    path = pathlib.Path(path).expanduser()
+    if path.suffix != ".pt":
+        raise ValueError(f"demonstrations: the file must end in .pt, got {str(path)!r}")
+    if not episodes:
+        raise ValueError("demonstrations: no episode to save")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save([{k: torch.as_tensor(v).clone() for k, v in ep.items()} for ep in episodes], tmp)
+    tmp.replace(path)
+    return path
 
 
 def _from_file(path: pathlib.Path, obs_keys) -> list[dict]:

@@ -13,6 +13,7 @@ script_noise: 0.3       # data=scripted: std of the Gaussian noise added to the 
 script_version: null    # data=scripted: the controller's version (null: its newest; robodesk 1 = the sessions 8-9 data, task 1 only)
 data_seed: 0            # env seed of the random episodes: the same episodes for every seed and kernel
 data_cache: null        # a directory: random episodes are stored there once and reused by the other runs
+export_demos: null      # a .pt path: also write all the episodes there as demonstrations (algo.demos=<path>; backends/common/demos.py)
 episodes: 24            # episodes collected (random) or taken from the run's replay (the newest complete ones)
 heldout: 8              # of them, the last ones are held out for the measurement (never trained on)
 updates: 300            # agent.update calls, each on transitions(rb.sample()) as in the training loop
@@ -27,7 +28,7 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [algo, env, device, threads, plot, data_cache]
+        exclude_keys: [algo, env, device, threads, plot, data_cache, export_demos]
   run:
     dir: runs/reward_prediction/${algo.name}/${env.name}/${ds_run_name:${hydra:job.override_dirname}}
   sweep:
