@@ -543,6 +543,8 @@ def run_results_md(rows: list[dict], summary: dict, cfg) -> str:
 
 #: config keys that do not change what a study run measures, besides plot.NOT_SETTINGS
 NOT_STUDY_SETTINGS = ("data_cache", "measure_at", "export_demos")
+#: keys that matter for data=scripted only (a random-data run of a config that predates them pools with later ones)
+SCRIPT_SETTINGS = ("script_noise", "script_version")
 
 
 def _group_key(r: dict) -> tuple:
@@ -571,7 +573,8 @@ def rows_by_run(run_dirs, filename: str = "rates.csv") -> list[dict]:
         fingerprint = heldout_fingerprint(d)
         cfg = OmegaConf.load(d / "config.yaml")
         label = plot.method_label(cfg)
-        flat = {k: v for k, v in plot._flat_config(cfg).items() if k.split(".")[0] not in ignored}
+        skip = ignored + (() if str(cfg.get("data")) == "scripted" else SCRIPT_SETTINGS)
+        flat = {k: v for k, v in plot._flat_config(cfg).items() if k.split(".")[0] not in skip}
         with open(d / filename, newline="") as f:
             for r in csv.DictReader(f):
                 for c in ("rate", "rate_within_k", "false_positive_rate", "reward_mse", "event_mse"):

@@ -189,6 +189,17 @@ def test_summary_keeps_runs_of_one_config_on_other_episodes_apart(tmp_path):
     tags = [r["settings"] for r in rows]
     assert tags[0] == tags[1] == f"held-out data {rp.heldout_fingerprint(tmp_path / 'a')}"
     assert tags[2] == f"held-out data {rp.heldout_fingerprint(tmp_path / 'c')}" != tags[0]
+    # the controller's keys say nothing about random data: a run whose config predates them pools
+    # with the others, while another value of a key that does apply still splits the rows
+    shutil.rmtree(tmp_path / "c")
+    old = OmegaConf.load(tmp_path / "b" / "config.yaml")
+    for key in ("script_noise", "script_version"):
+        old.pop(key)
+    OmegaConf.save(old, tmp_path / "b" / "config.yaml")
+    assert [r["settings"] for r in rp.rows_by_run([tmp_path / "a", tmp_path / "b"])] == ["", ""]
+    old.data_seed = 1  # as if run on other episodes: not a seed of the same config
+    OmegaConf.save(old, tmp_path / "b" / "config.yaml")
+    assert [r["settings"] for r in rp.rows_by_run([tmp_path / "a", tmp_path / "b"])] != ["", ""]
 
 
 def test_measure_at_gives_the_rates_of_shorter_runs_and_leaves_the_final_rows_unchanged(tmp_path):
