@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Issue 16 part 2: learning curves at CPU scale, smooth=none vs smooth=gaussian, 3 seeds, each
 # backend's tiny preset. From the repo root: `bash benchmarks/results/cpu_learning_sweeps/commands.sh
-# [tdmpc2] [mbpo] [tdmpc] [mbpo_betanll] [tdmpc2_swingup_sparse] [tdmpc_balance] [dreamer]` (default: all seven). Every sweep is a plain harness multirun (JOBS jobs at once, default
+# [tdmpc2] [mbpo] [tdmpc] [mbpo_betanll] [tdmpc2_swingup_sparse] [tdmpc_balance] [dreamer] [dreamer_balance] [mbpo_hand_demos]` (default: all nine). Every sweep is a plain harness multirun (JOBS jobs at once, default
 # 2: one per core; run the same command again to resume a stopped sweep), then benchmarks/plot.py.
 set -euo pipefail
 OUT=benchmarks/results/cpu_learning_sweeps
@@ -53,11 +53,26 @@ dreamer() {  # session 12: DreamerV3 tiny on ball_in_cup-catch, 8000 agent steps
   python benchmarks/plot.py $OUT/dreamer
 }
 
+dreamer_balance() {  # session 15: DreamerV3 tiny on the dense control (cartpole-balance), 8000 agent steps, 3 seeds
+  python benchmarks/run.py -m seed=0,1,2 algo=dreamer env=dmc-cartpole-balance smooth=none,gaussian \
+    steps=8000 $COMMON hydra.sweep.dir=$OUT/dreamer_balance
+  python benchmarks/plot.py $OUT/dreamer_balance
+}
+
+mbpo_hand_demos() {  # session 15: MBPO tiny (its own NLL, the paper's) on hand with 48 planner demonstrations (Table 3's pre-training)
+  # the demonstrations: the reward-model study's planner episodes (envs/hand_scripted.py; about 30 min to collect once)
+  python benchmarks/reward_prediction.py algo=mbpo env=hand smooth=none data=scripted episodes=48 heldout=16 \
+    data_cache=runs/rp_cache updates=1 plot=false export_demos=runs/demos/hand_planner48.pt hydra.run.dir=runs/rp_export_hand
+  python benchmarks/run.py -m seed=${SEEDS:-0,1,2} algo=mbpo env=hand smooth=none,gaussian algo.demos=runs/demos/hand_planner48.pt \
+    steps=3000 $COMMON eval_every=1000 hydra.sweep.dir=$OUT/mbpo_hand_demos 'hydra.sweep.subdir=${smooth.kernel}_seed${seed}'
+  python benchmarks/plot.py $OUT/mbpo_hand_demos
+}
+
 # Session 6 ran `tdmpc2` with JOBS=1 beside other jobs, and a second process for seed 2 in reverse order
 # into the same sweep dir (each run dir is locked by the process training it, so the two never
 # train the same run; the first to reach a run the other holds stops):
 #   python benchmarks/run.py -m seed=2 algo=tdmpc2 env=dmc-cartpole-balance,dmc-ball_in_cup-catch,dmc-cartpole-balance_sparse \
 #     smooth=gaussian,none steps=8000 $COMMON hydra.sweep.dir=$OUT/tdmpc2
 
-for what in ${@:-tdmpc2 mbpo tdmpc mbpo_betanll tdmpc2_swingup_sparse tdmpc_balance dreamer}; do "$what"; done
+for what in ${@:-tdmpc2 mbpo tdmpc mbpo_betanll tdmpc2_swingup_sparse tdmpc_balance dreamer dreamer_balance mbpo_hand_demos}; do "$what"; done
 python benchmarks/plot.py $OUT  # every sweep together: plots/ (final_scores.md, learning_curves.png, ...)

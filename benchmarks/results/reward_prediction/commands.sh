@@ -242,3 +242,15 @@ nice python benchmarks/reward_prediction.py -m algo=dreamer env=dmc-cartpole-bal
     episodes=24 heldout=8 updates=2000 data_cache=runs/rp_cache \
     hydra.sweep.dir=$OUT/dmc-cartpole-balance_dreamer_updates2000_seeds12 hydra.launcher.n_jobs=2
 python benchmarks/reward_prediction.py summarize $OUT
+
+# --- session 15: the missing seeds, same data and settings as session 14 ($HANDS, $CRAFTER96 above)
+nice python benchmarks/reward_prediction.py -m algo=dreamer env=hand smooth=none,gaussian seed=1,2 $HANDS \
+    updates=2000 "measure_at=[1000]" hydra.sweep.dir=$OUT/hand_scripted_dreamer_seeds12 hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=dreamer env=hand smooth=uniform,ema seed=0,1,2 $HANDS \
+    updates=2000 "measure_at=[1000]" hydra.sweep.dir=$OUT/hand_scripted_dreamer_uniform_ema hydra.launcher.n_jobs=1
+nice python benchmarks/reward_prediction.py -m algo=dreamer env=crafter smooth=uniform,ema seed=1,2 \
+    $CRAFTER96 updates=3000 "measure_at=[1000,2000]" \
+    hydra.sweep.dir=$OUT/crafter_deterministic_e96_updates3000_uniform_ema_seeds12 hydra.launcher.n_jobs=1
+python benchmarks/results/reward_prediction/event_ratio.py $OUT/hand_scripted_dreamer $OUT/hand_scripted_dreamer_seeds12 \
+    $OUT/hand_scripted_dreamer_uniform_ema
+python benchmarks/reward_prediction.py summarize $OUT

@@ -1,0 +1,11 @@
+- seed=0
+- algo=mbpo
+- env=hand
+- smooth=gaussian
+- algo.demos=runs/demos/hand_planner48.pt
+- steps=3000
+- eval_every=1000
+- eval_episodes=2
+- logger=csv
+- progress=False
+- plot=False

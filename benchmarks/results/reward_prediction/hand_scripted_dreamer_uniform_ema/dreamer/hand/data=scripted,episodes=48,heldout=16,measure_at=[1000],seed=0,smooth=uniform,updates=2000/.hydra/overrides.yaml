@@ -1,0 +1,10 @@
+- algo=dreamer
+- env=hand
+- smooth=uniform
+- seed=0
+- data=scripted
+- episodes=48
+- heldout=16
+- data_cache=runs/rp_cache
+- updates=2000
+- measure_at=[1000]

@@ -1,0 +1,10 @@
+- algo=dreamer
+- env=hand
+- smooth=ema
+- seed=1
+- data=scripted
+- episodes=48
+- heldout=16
+- data_cache=runs/rp_cache
+- updates=2000
+- measure_at=[1000]
