@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Issue 16 part 2: learning curves at CPU scale, smooth=none vs smooth=gaussian, 3 seeds, each
 # backend's tiny preset. From the repo root: `bash benchmarks/results/cpu_learning_sweeps/commands.sh
-# [tdmpc2] [mbpo] [tdmpc] [mbpo_betanll] [tdmpc2_swingup_sparse] [tdmpc_balance] [dreamer] [dreamer_balance] [mbpo_hand_demos]` (default: all nine). Every sweep is a plain harness multirun (JOBS jobs at once, default
+# [tdmpc2] [mbpo] [tdmpc] [mbpo_betanll] [tdmpc2_swingup_sparse] [tdmpc_balance] [dreamer] [dreamer_balance] [dreamer_balance_sparse] [mbpo_hand_demos]` (default: all ten). Every sweep is a plain harness multirun (JOBS jobs at once, default
 # 2: one per core; run the same command again to resume a stopped sweep), then benchmarks/plot.py.
 set -euo pipefail
 OUT=benchmarks/results/cpu_learning_sweeps
@@ -59,6 +59,12 @@ dreamer_balance() {  # session 15: DreamerV3 tiny on the dense control (cartpole
   python benchmarks/plot.py $OUT/dreamer_balance
 }
 
+dreamer_balance_sparse() {  # session 15: DreamerV3 tiny on a second sparse task, 8000 agent steps (session 15 ran SEEDS=0 only)
+  python benchmarks/run.py -m seed=${SEEDS:-0,1,2} algo=dreamer env=dmc-cartpole-balance_sparse smooth=none,gaussian \
+    steps=8000 $COMMON hydra.sweep.dir=$OUT/dreamer_balance_sparse
+  python benchmarks/plot.py $OUT/dreamer_balance_sparse
+}
+
 mbpo_hand_demos() {  # session 15: MBPO tiny (its own NLL, the paper's) on hand with 48 planner demonstrations (Table 3's pre-training)
   # the demonstrations: the reward-model study's planner episodes (envs/hand_scripted.py; about 30 min to collect once)
   python benchmarks/reward_prediction.py algo=mbpo env=hand smooth=none data=scripted episodes=48 heldout=16 \
@@ -74,5 +80,5 @@ mbpo_hand_demos() {  # session 15: MBPO tiny (its own NLL, the paper's) on hand 
 #   python benchmarks/run.py -m seed=2 algo=tdmpc2 env=dmc-cartpole-balance,dmc-ball_in_cup-catch,dmc-cartpole-balance_sparse \
 #     smooth=gaussian,none steps=8000 $COMMON hydra.sweep.dir=$OUT/tdmpc2
 
-for what in ${@:-tdmpc2 mbpo tdmpc mbpo_betanll tdmpc2_swingup_sparse tdmpc_balance dreamer dreamer_balance mbpo_hand_demos}; do "$what"; done
+for what in ${@:-tdmpc2 mbpo tdmpc mbpo_betanll tdmpc2_swingup_sparse tdmpc_balance dreamer dreamer_balance dreamer_balance_sparse mbpo_hand_demos}; do "$what"; done
 python benchmarks/plot.py $OUT  # every sweep together: plots/ (final_scores.md, learning_curves.png, ...)
