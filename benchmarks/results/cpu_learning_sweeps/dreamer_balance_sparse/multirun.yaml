@@ -125,7 +125,7 @@ hydra:
     - hydra.sweep.dir=benchmarks/results/cpu_learning_sweeps/dreamer_balance_sparse
     - hydra.mode=MULTIRUN
     task:
-    - seed=0
+    - seed=1,2
     - algo=dreamer
     - env=dmc-cartpole-balance_sparse
     - smooth=none,gaussian
@@ -138,7 +138,7 @@ hydra:
   job:
     name: run
     chdir: false
-    override_dirname: eval_every=2000,seed=0,smooth=none,gaussian
+    override_dirname: eval_every=2000,seed=1,2,smooth=none,gaussian
     id: ???
     num: ???
     config_name: config

@@ -1,0 +1,10 @@
+- seed=2
+- algo=dreamer
+- env=dmc-cartpole-balance_sparse
+- smooth=gaussian
+- steps=8000
+- eval_every=2000
+- eval_episodes=2
+- logger=csv
+- progress=False
+- plot=False
