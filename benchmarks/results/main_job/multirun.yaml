@@ -1,12 +1,12 @@
 hydra:
   run:
-    dir: runs/${algo.name}/${env.name}/${ds_run_name:${hydra:job.override_dirname}}
+    dir: runs/reward_prediction/${algo.name}/${env.name}/${ds_run_name:${hydra:job.override_dirname}}
   sweep:
     dir: /work/main/benchmarks/results/main_job
-    subdir: ${smooth.kernel}
+    subdir: ${smooth.kernel}_seed${seed}
   launcher:
     _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
-    n_jobs: 2
+    n_jobs: 1
     backend: null
     prefer: processes
     require: null
@@ -122,26 +122,29 @@ hydra:
   overrides:
     hydra:
     - hydra.sweep.dir=/work/main/benchmarks/results/main_job
-    - hydra.sweep.subdir=${smooth.kernel}
-    - hydra.launcher.n_jobs=2
+    - hydra.sweep.subdir=${smooth.kernel}_seed${seed}
+    - hydra.launcher.n_jobs=1
     - hydra.mode=MULTIRUN
     task:
     - algo=tdmpc
-    - env=dmc-ball_in_cup-catch
-    - seed=0
-    - steps=8000
-    - eval_every=2000
-    - eval_episodes=2
+    - env=robodesk
+    - data=scripted
+    - script_version=2
+    - episodes=60
+    - heldout=20
+    - seed=0,1,2
+    - updates=1000
+    - measure_at=[100,300]
     - smooth=none,gaussian
-    - logger=csv
-    - progress=false
+    - data_cache=runs/main_job_cache
+    - plot=false
   job:
-    name: run
+    name: reward_prediction
     chdir: false
-    override_dirname: eval_every=2000,seed=0,smooth=none,gaussian
+    override_dirname: data=scripted,episodes=60,heldout=20,measure_at=[100,300],script_version=2,seed=0,1,2,smooth=none,gaussian,updates=1000
     id: ???
     num: ???
-    config_name: config
+    config_name: reward_prediction
     env_set: {}
     env_copy: []
     config:
@@ -151,17 +154,11 @@ hydra:
         exclude_keys:
         - algo
         - env
-        - steps
         - device
-        - logger
-        - video
         - threads
-        - progress
         - plot
-        - eval_episodes
-        - checkpoint_every
-        - checkpoint_minutes
-        - log_every
+        - data_cache
+        - export_demos
   runtime:
     version: 1.3.8
     version_base: '1.3'
@@ -179,7 +176,7 @@ hydra:
     output_dir: ???
     choices:
       smooth: gaussian
-      env: dmc-ball_in_cup-catch
+      env: robodesk
       algo: tdmpc
       hydra/env: default
       hydra/callbacks: null
@@ -236,7 +233,7 @@ algo:
   collect_steps: null
   num_envs: null
 env:
-  name: dmc-ball_in_cup-catch
+  name: robodesk
   options: {}
 smooth:
   kernel: gaussian
@@ -244,19 +241,19 @@ smooth:
   gamma: 1.0
   boundary: return_preserving
 seed: 0
-replay:
-  oversample_sparse: 0.0
-  sparse_threshold: 50
-  sparse_reward: smoothed
-steps: 8000
-eval_every: 2000
-eval_episodes: 2
-checkpoint_every: 2000
-checkpoint_minutes: 5
-log_every: 1000
-device: auto
-logger: csv
-video: auto
+data: scripted
+script_noise: 0.3
+script_version: 2
+data_seed: 0
+data_cache: runs/main_job_cache
+export_demos: null
+episodes: 60
+heldout: 20
+updates: 1000
+measure_at:
+- 100
+- 300
+within_k: 3
+device: cpu
 threads: 1
-progress: false
-plot: true
+plot: false

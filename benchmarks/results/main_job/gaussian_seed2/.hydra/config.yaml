@@ -1,0 +1,69 @@
+algo:
+  name: tdmpc
+  entry: dreamsmooth.backends.tdmpc:train
+  preset: tiny
+  observations:
+  - observation
+  - pixels
+  latent_dim: null
+  enc_dim: null
+  mlp_dim: null
+  num_channels: null
+  frame_stack: null
+  shift_pad: null
+  horizon: null
+  horizon_schedule: null
+  std_schedule: null
+  min_std: null
+  max_std: null
+  iterations: null
+  num_samples: null
+  num_elites: null
+  num_pi_trajs: null
+  temperature: null
+  momentum: null
+  batch_size: null
+  lr: null
+  reward_coef: null
+  value_coef: null
+  consistency_coef: null
+  rho: null
+  grad_clip_norm: null
+  tau: null
+  update_freq: null
+  discount: null
+  per: null
+  per_alpha: null
+  per_beta: null
+  per_eps: null
+  buffer_size: null
+  seed_steps: null
+  pretrain_updates: null
+  update_ratio: null
+  collect_steps: null
+  num_envs: null
+env:
+  name: robodesk
+  options: {}
+smooth:
+  kernel: gaussian
+  sigma: 3.0
+  gamma: 1.0
+  boundary: return_preserving
+seed: 2
+data: scripted
+script_noise: 0.3
+script_version: 2
+data_seed: 0
+data_cache: runs/main_job_cache
+export_demos: null
+episodes: 60
+heldout: 20
+updates: 1000
+measure_at:
+- 100
+- 300
+within_k: 3
+device: cpu
+threads: 1
+plot: false

@@ -1,0 +1,12 @@
+- algo=tdmpc
+- env=robodesk
+- data=scripted
+- script_version=2
+- episodes=60
+- heldout=20
+- seed=2
+- updates=1000
+- measure_at=[100,300]
+- smooth=gaussian
+- data_cache=runs/main_job_cache
+- plot=False

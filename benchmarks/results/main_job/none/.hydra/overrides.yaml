@@ -1,9 +1,0 @@
-- algo=tdmpc
-- env=dmc-ball_in_cup-catch
-- seed=0
-- steps=8000
-- eval_every=2000
-- eval_episodes=2
-- smooth=none
-- logger=csv
-- progress=False

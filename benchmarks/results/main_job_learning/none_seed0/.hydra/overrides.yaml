@@ -1,0 +1,10 @@
+- algo=mbpo
+- algo.model_nll_beta=0.5
+- env=dmc-cartpole-balance_sparse
+- seed=0
+- steps=8000
+- eval_every=2000
+- eval_episodes=2
+- smooth=none
+- logger=csv
+- progress=False
