@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Issue 16 part 2: learning curves at CPU scale, smooth=none vs smooth=gaussian, 3 seeds, each
 # backend's tiny preset. From the repo root: `bash benchmarks/results/cpu_learning_sweeps/commands.sh
-# [tdmpc2] [mbpo] [tdmpc] [mbpo_betanll] [tdmpc2_swingup_sparse] [tdmpc_balance] [dreamer] [dreamer_balance] [dreamer_balance_sparse] [mbpo_hand_demos] [dreamer_crafter]` (default: all eleven). Every sweep is a plain harness multirun (JOBS jobs at once, default
+# [tdmpc2] [mbpo] [tdmpc] [mbpo_betanll] [tdmpc2_swingup_sparse] [tdmpc_balance] [dreamer] [dreamer_balance] [dreamer_balance_sparse] [mbpo_hand_demos] [dreamer_crafter] [tdmpc2_cup_eval10]` (default: all twelve). Every sweep is a plain harness multirun (JOBS jobs at once, default
 # 2: one per core; run the same command again to resume a stopped sweep), then benchmarks/plot.py.
 set -euo pipefail
 OUT=benchmarks/results/cpu_learning_sweeps
@@ -80,11 +80,17 @@ dreamer_crafter() {  # session 16: DreamerV3 tiny on Crafter (pixels), the main-
   python benchmarks/plot.py $OUT/dreamer_crafter
 }
 
+tdmpc2_cup_eval10() {  # session 16: TD-MPC2 tiny on ball_in_cup-catch as in `tdmpc2`, but 10 evaluation episodes per point (the 2-episode evaluations are the main noise)
+  python benchmarks/run.py -m seed=0,1,2 algo=tdmpc2 env=dmc-ball_in_cup-catch smooth=none,gaussian \
+    steps=8000 $COMMON eval_episodes=10 hydra.sweep.dir=$OUT/tdmpc2_cup_eval10 'hydra.sweep.subdir=${smooth.kernel}_seed${seed}'
+  python benchmarks/plot.py $OUT/tdmpc2_cup_eval10
+}
+
 # Session 6 ran `tdmpc2` with JOBS=1 beside other jobs, and a second process for seed 2 in reverse order
 # into the same sweep dir (each run dir is locked by the process training it, so the two never
 # train the same run; the first to reach a run the other holds stops):
 #   python benchmarks/run.py -m seed=2 algo=tdmpc2 env=dmc-cartpole-balance,dmc-ball_in_cup-catch,dmc-cartpole-balance_sparse \
 #     smooth=gaussian,none steps=8000 $COMMON hydra.sweep.dir=$OUT/tdmpc2
 
-for what in ${@:-tdmpc2 mbpo tdmpc mbpo_betanll tdmpc2_swingup_sparse tdmpc_balance dreamer dreamer_balance dreamer_balance_sparse mbpo_hand_demos dreamer_crafter}; do "$what"; done
+for what in ${@:-tdmpc2 mbpo tdmpc mbpo_betanll tdmpc2_swingup_sparse tdmpc_balance dreamer dreamer_balance dreamer_balance_sparse mbpo_hand_demos dreamer_crafter tdmpc2_cup_eval10}; do "$what"; done
 python benchmarks/plot.py $OUT  # every sweep together: plots/ (final_scores.md, learning_curves.png, ...)

@@ -1,0 +1,10 @@
+- seed=2
+- algo=tdmpc2
+- env=dmc-ball_in_cup-catch
+- smooth=gaussian
+- steps=8000
+- eval_every=2000
+- eval_episodes=10
+- logger=csv
+- progress=False
+- plot=False

@@ -1,0 +1,248 @@
+hydra:
+  run:
+    dir: runs/${algo.name}/${env.name}/${ds_run_name:${hydra:job.override_dirname}}
+  sweep:
+    dir: benchmarks/results/cpu_learning_sweeps/tdmpc2_cup_eval10
+    subdir: ${smooth.kernel}_seed${seed}
+  launcher:
+    _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
+    n_jobs: 2
+    backend: null
+    prefer: processes
+    require: null
+    verbose: 0
+    timeout: null
+    pre_dispatch: 2*n_jobs
+    batch_size: auto
+    temp_folder: null
+    max_nbytes: null
+    mmap_mode: r
+  sweeper:
+    _target_: hydra._internal.core_plugins.basic_sweeper.BasicSweeper
+    max_batch_size: null
+    params: null
+  help:
+    app_name: ${hydra.job.name}
+    header: '${hydra.help.app_name} is powered by Hydra.
+
+      '
+    footer: 'Powered by Hydra (https://hydra.cc)
+
+      Use --hydra-help to view Hydra specific help
+
+      '
+    template: '${hydra.help.header}
+
+      == Configuration groups ==
+
+      Compose your configuration from those groups (group=option)
+
+
+      $APP_CONFIG_GROUPS
+
+
+      == Config ==
+
+      Override anything in the config (foo.bar=value)
+
+
+      $CONFIG
+
+
+      ${hydra.help.footer}
+
+      '
+  hydra_help:
+    template: 'Hydra (${hydra.runtime.version})
+
+      See https://hydra.cc for more info.
+
+
+      == Flags ==
+
+      $FLAGS_HELP
+
+
+      == Configuration groups ==
+
+      Compose your configuration from those groups (For example, append hydra/job_logging=disabled
+      to command line)
+
+
+      $HYDRA_CONFIG_GROUPS
+
+
+      Use ''--cfg hydra'' to Show the Hydra config.
+
+      '
+    hydra_help: ???
+  hydra_logging:
+    version: 1
+    formatters:
+      simple:
+        format: '[%(asctime)s][HYDRA] %(message)s'
+    handlers:
+      console:
+        class: logging.StreamHandler
+        formatter: simple
+        stream: ext://sys.stdout
+    root:
+      level: INFO
+      handlers:
+      - console
+    loggers:
+      logging_example:
+        level: DEBUG
+    disable_existing_loggers: false
+  job_logging:
+    version: 1
+    formatters:
+      simple:
+        format: '[%(asctime)s][%(name)s][%(levelname)s] - %(message)s'
+    handlers:
+      console:
+        class: logging.StreamHandler
+        formatter: simple
+        stream: ext://sys.stdout
+      file:
+        class: logging.FileHandler
+        formatter: simple
+        filename: ${hydra.runtime.output_dir}/${hydra.job.name}.log
+    root:
+      level: INFO
+      handlers:
+      - console
+      - file
+    disable_existing_loggers: false
+  env: {}
+  mode: MULTIRUN
+  searchpath: []
+  callbacks: {}
+  output_subdir: .hydra
+  overrides:
+    hydra:
+    - hydra.launcher.n_jobs=2
+    - hydra.sweep.dir=benchmarks/results/cpu_learning_sweeps/tdmpc2_cup_eval10
+    - hydra.sweep.subdir=${smooth.kernel}_seed${seed}
+    - hydra.mode=MULTIRUN
+    task:
+    - seed=0,1,2
+    - algo=tdmpc2
+    - env=dmc-ball_in_cup-catch
+    - smooth=none,gaussian
+    - steps=8000
+    - eval_every=2000
+    - eval_episodes=2
+    - logger=csv
+    - progress=false
+    - plot=false
+    - eval_episodes=10
+  job:
+    name: run
+    chdir: false
+    override_dirname: eval_every=2000,seed=0,1,2,smooth=none,gaussian
+    id: ???
+    num: ???
+    config_name: config
+    env_set: {}
+    env_copy: []
+    config:
+      override_dirname:
+        kv_sep: '='
+        item_sep: ','
+        exclude_keys:
+        - algo
+        - env
+        - steps
+        - device
+        - logger
+        - video
+        - threads
+        - progress
+        - plot
+        - eval_episodes
+        - checkpoint_every
+        - checkpoint_minutes
+        - log_every
+  runtime:
+    version: 1.3.8
+    version_base: '1.3'
+    cwd: /work/main
+    config_sources:
+    - path: hydra.conf
+      schema: pkg
+      provider: hydra
+    - path: /work/main/benchmarks/conf
+      schema: file
+      provider: main
+    - path: ''
+      schema: structured
+      provider: schema
+    output_dir: ???
+    choices:
+      smooth: gaussian
+      env: dmc-ball_in_cup-catch
+      algo: tdmpc2
+      hydra/env: default
+      hydra/callbacks: null
+      hydra/job_logging: default
+      hydra/hydra_logging: default
+      hydra/hydra_help: default
+      hydra/help: default
+      hydra/sweeper: basic
+      hydra/launcher: joblib
+      hydra/output: default
+  verbose: false
+algo:
+  name: tdmpc2
+  entry: dreamsmooth.backends.tdmpc2:train
+  preset: tiny
+  observations:
+  - observation
+  - pixels
+  latent_dim: null
+  mlp_dim: null
+  enc_dim: null
+  num_channels: null
+  num_q: null
+  horizon: null
+  num_samples: null
+  num_elites: null
+  num_pi_trajs: null
+  iterations: null
+  temperature: null
+  batch_size: null
+  lr: null
+  update_ratio: null
+  seed_steps: null
+  pretrain_updates: null
+  collect_steps: null
+  buffer_size: null
+  discount: null
+  episodic: null
+  num_envs: null
+env:
+  name: dmc-ball_in_cup-catch
+  options: {}
+smooth:
+  kernel: gaussian
+  sigma: 3.0
+  gamma: 1.0
+  boundary: return_preserving
+seed: 0
+replay:
+  oversample_sparse: 0.0
+  sparse_threshold: 50
+  sparse_reward: smoothed
+steps: 8000
+eval_every: 2000
+eval_episodes: 10
+checkpoint_every: 2000
+checkpoint_minutes: 5
+log_every: 1000
+device: auto
+logger: csv
+video: auto
+threads: 1
+progress: false
+plot: false
