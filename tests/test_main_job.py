@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import pathlib
 import types
 
@@ -84,10 +85,4 @@ def test_study_main_job_end_to_end(tmp_path, capsys):
         assert [float(c) for c in cells] == [float(f"{w:.4g}") for w in want]
     assert (out / "plots" / "rate_by_updates.png").is_file()
     assert (out / "plots" / "reward_prediction_rates.png").is_file()
-    assert json_seconds(out) > 0
-
-
-def json_seconds(out):
-    import json
-
-    return json.loads((out / "main_job.json").read_text())["seconds"]
+    assert json.loads((out / "main_job.json").read_text())["seconds"] > 0
