@@ -7,7 +7,8 @@ the replay write path), optionally with ``torch.compile`` of the RSSM step.
         [--archs 2023 torchrl] [--precisions preset float32 bfloat16]
 
 Prints one line per case (medians over ``--reps`` updates after 2 warm-up updates). ``preset`` is
-the preset's own precision (paper: bfloat16, tiny: float32). Cases of one size are timed
+the preset's own precision (both presets: ``auto``, i.e. bfloat16 where the CPU has native bfloat16
+matmuls, else float32). Cases of one size are timed
 interleaved (one update of each in turn), so their ratios are measured side by side.
 torchrl's own DreamerV3 stack is timed against ours in benchmarks/dreamer_vs_torchrl.py.
 """

@@ -187,7 +187,7 @@ def test_bad_arch_and_precision_are_refused_with_the_allowed_values():
     with pytest.raises(ValueError, match="precision must be one of"):
         make_config("paper", precision="float16")
     assert make_config("tiny", arch=2023).arch == "2023"  # as Hydra parses algo.arch=2023
-    assert make_config("paper").precision == "auto" and make_config("tiny").precision == "float32"
+    assert make_config("paper").precision == "auto" and make_config("tiny").precision == "auto"
     assert make_config("paper", env_name="atari-pong").precision == "float32"  # reference atari100k
     with pytest.raises(ValueError, match="precision must be one of"):
         resolve_precision("float16", torch.device("cpu"))

@@ -163,8 +163,8 @@ class DreamerConfig:
 
 #: Values that ``tiny`` changes from ``paper`` (so that DreamerV3 learns on a 2-core CPU in minutes):
 #: a much smaller model (deter 128, MLPs 1 x 128, 16 x 16 latents, CNN depth 8), small batches of
-#: short sequences (8 x 16, so 128 imagination starts per update), train ratio 64 (64 replayed steps
-#: per policy step, one update every 2 policy steps), larger learning rates (model 3e-4, actor 1e-4,
+#: short sequences (8 x 16, so 128 imagination starts per update), train ratio 128 (128 replayed steps
+#: per policy step, one update per policy step), larger learning rates (model 3e-4, actor 1e-4,
 #: critic 3e-4), a shorter horizon (100, discount 0.99) so that the critic's value reaches its fixed
 #: point within the few thousand updates a CPU affords (with the paper's 333 and critic lr 1e-4 the
 #: value was still at 10% of it after 2k updates: benchmarks/results/dreamer_cpu_learning_cartpole_balance),
@@ -173,11 +173,15 @@ class DreamerConfig:
 #: unrelated window, and on cartpole-balance that did not learn: at train ratio 32 neither ours nor
 #: the reference 1.5.0 beat a random policy in 20k steps, and at ratio 64 / 128 ours with the carry
 #: stayed below the same ratio without it (benchmarks/results/dreamer_vs_reference/README.md has the
-#: runs). Everything else (losses, unimix, free bits, KL scales, two-hot heads, return normalisation,
-#: slow critic, lambda, entropy) is the paper's. float32: at these widths bfloat16 autocast saves
-#: nothing on this CPU (the casts cost what the matmuls gain; benchmarks/dreamer_speed.py).
+#: runs). Train ratio 128 rather than 64: at 64, both ours and the reference plateau at 500-620 on
+#: cartpole-balance after 20k policy steps (9752 updates; 3 seeds each), the return following the
+#: number of updates rather than the data (benchmarks/results/dreamer_cpu_learning_ratio128_bf16).
+#: Precision ``auto`` (bfloat16 autocast where the CPU or GPU has native bfloat16 matmuls, else
+#: float32, as ``paper``): on a CPU with AVX512-BF16 the tiny update is 1.4x faster in bfloat16, which
+#: pays for most of the doubled ratio; without it, float32. Everything else (losses, unimix, free
+#: bits, KL scales, two-hot heads, return normalisation, slow critic, lambda, entropy) is the paper's.
 TINY_OVERRIDES = dict(
-    precision="float32",
+    precision="auto",
     deter=128,
     units=128,
     layers=1,
@@ -186,7 +190,7 @@ TINY_OVERRIDES = dict(
     classes=16,
     batch_size=8,
     batch_length=16,
-    train_ratio=64.0,
+    train_ratio=128.0,
     carry_state=False,
     model_lr=3e-4,
     actor_lr=1e-4,

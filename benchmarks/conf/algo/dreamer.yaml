@@ -45,6 +45,6 @@ replay_storage: null    # memory (LazyTensorStorage, default) or memmap (LazyMem
 prefill: null           # random-policy steps before training
 collect_chunk: null     # policy steps of each env per replay write
 num_envs: null          # envs stepped in lockstep (1); steps and train_ratio count all envs' policy steps
-precision: null         # auto (paper: bfloat16 autocast, the reference's 16-bit compute, where the device has native bfloat16; else float32), bfloat16, or float32 (tiny)
+precision: null         # auto (both presets: bfloat16 autocast where the device has native bfloat16 matmuls, the paper's 16-bit compute; else float32), bfloat16, or float32
 compile: null           # torch.compile the RSSM observe step (slow to compile on CPU)
 sparse_threshold: null  # Fig. 6 rates for envs without reward-source labels: |raw| above = event

@@ -7,6 +7,9 @@ set -euo pipefail
 OUT=benchmarks/results/cpu_learning_sweeps
 COMMON="eval_every=2000 eval_episodes=2 logger=csv progress=false plot=false hydra.launcher.n_jobs=${JOBS:-2}"
 export OMP_NUM_THREADS=1
+# DreamerV3 `tiny` as these sweeps ran it (sessions 12-16): train ratio 64 in float32. Since session 17
+# the preset's defaults are ratio 128 and precision auto (backends/dreamer/presets.py).
+DREAMER_TINY_S16="algo.train_ratio=64 algo.precision=float32"
 
 tdmpc2() {  # TD-MPC2 tiny: two sparse DMC tasks and the dense control, 8000 agent steps (16k frames)
   python benchmarks/run.py -m seed=0,1,2 algo=tdmpc2 \
@@ -49,19 +52,19 @@ tdmpc_balance() {  # session 9: TD-MPC (2022) tiny on the sparse balance task (3
 
 dreamer() {  # session 12: DreamerV3 tiny on ball_in_cup-catch, 8000 agent steps (the TD-MPC / TD-MPC2 / MBPO budget), 3 seeds
   python benchmarks/run.py -m seed=0,1,2 algo=dreamer env=dmc-ball_in_cup-catch smooth=none,gaussian \
-    steps=8000 $COMMON hydra.sweep.dir=$OUT/dreamer
+    steps=8000 $DREAMER_TINY_S16 $COMMON hydra.sweep.dir=$OUT/dreamer
   python benchmarks/plot.py $OUT/dreamer
 }
 
 dreamer_balance() {  # session 15: DreamerV3 tiny on the dense control (cartpole-balance), 8000 agent steps, 3 seeds
   python benchmarks/run.py -m seed=0,1,2 algo=dreamer env=dmc-cartpole-balance smooth=none,gaussian \
-    steps=8000 $COMMON hydra.sweep.dir=$OUT/dreamer_balance
+    steps=8000 $DREAMER_TINY_S16 $COMMON hydra.sweep.dir=$OUT/dreamer_balance
   python benchmarks/plot.py $OUT/dreamer_balance
 }
 
 dreamer_balance_sparse() {  # session 15: DreamerV3 tiny on a second sparse task, 8000 agent steps (session 15 ran SEEDS=0 only)
   python benchmarks/run.py -m seed=${SEEDS:-0,1,2} algo=dreamer env=dmc-cartpole-balance_sparse smooth=none,gaussian \
-    steps=8000 $COMMON hydra.sweep.dir=$OUT/dreamer_balance_sparse
+    steps=8000 $DREAMER_TINY_S16 $COMMON hydra.sweep.dir=$OUT/dreamer_balance_sparse
   python benchmarks/plot.py $OUT/dreamer_balance_sparse
 }
 
@@ -76,7 +79,7 @@ mbpo_hand_demos() {  # session 15: MBPO tiny (its own NLL, the paper's) on hand 
 
 dreamer_crafter() {  # session 16: DreamerV3 tiny on Crafter (pixels), the main-crafter-cpu experiment (paper boundary) at 6000 agent steps = 3000 updates (the study's budget), 3 seeds
   python benchmarks/run.py -m +experiment=main-crafter-cpu seed=${SEEDS:-0,1,2} smooth=none,gaussian \
-    steps=6000 $COMMON eval_every=1500 hydra.sweep.dir=$OUT/dreamer_crafter 'hydra.sweep.subdir=${smooth.kernel}_seed${seed}'
+    steps=6000 $DREAMER_TINY_S16 $COMMON eval_every=1500 hydra.sweep.dir=$OUT/dreamer_crafter 'hydra.sweep.subdir=${smooth.kernel}_seed${seed}'
   python benchmarks/plot.py $OUT/dreamer_crafter
 }
 

@@ -2,6 +2,9 @@
 # The exact commands of benchmarks/results/reward_prediction/ (run from the repository root, on the
 # shared 2-core CPU, in the background: OMP_NUM_THREADS=1 nice). Random episodes are collected once per
 # env into runs/rp_cache (data_cache=, not committed) and reused by every run of the sweep.
+# The DreamerV3 runs here used `tiny` in float32 (its precision until session 16); since session 17 the
+# preset's precision is auto (bfloat16 on a CPU with native bfloat16 matmuls): add algo.precision=float32
+# to the DreamerV3 commands to regenerate them exactly. (Offline runs: the train ratio does not apply.)
 set -euo pipefail
 export OMP_NUM_THREADS=1
 OUT=benchmarks/results/reward_prediction
