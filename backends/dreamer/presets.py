@@ -177,8 +177,8 @@ class DreamerConfig:
 #: cartpole-balance after 20k policy steps (9752 updates; 3 seeds each), the return following the
 #: number of updates rather than the data (benchmarks/results/dreamer_cpu_learning_ratio128_bf16).
 #: Precision ``auto`` (bfloat16 autocast where the CPU or GPU has native bfloat16 matmuls, else
-#: float32, as ``paper``): on a CPU with AVX512-BF16 the tiny update is 1.4x faster in bfloat16, which
-#: pays for most of the doubled ratio; without it, float32. Everything else (losses, unimix, free
+#: float32, as ``paper``): on a CPU with AVX512-BF16 the tiny update on vector inputs is 1.4x faster in
+#: bfloat16 (no faster with pixels), which pays for part of the doubled ratio; without it, float32. Everything else (losses, unimix, free
 #: bits, KL scales, two-hot heads, return normalisation, slow critic, lambda, entropy) is the paper's.
 TINY_OVERRIDES = dict(
     precision="auto",
