@@ -1,0 +1,14 @@
+- algo=dreamer
+- algo.preset=tiny
+- env=dmc-cartpole-balance
+- smooth=none
+- seed=1
+- steps=20000
+- eval_every=2000
+- eval_episodes=5
+- checkpoint_every=2000
+- threads=1
+- progress=false
+- logger=csv
+- algo.train_ratio=128
+- algo.precision=float32
