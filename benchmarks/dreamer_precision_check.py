@@ -24,7 +24,7 @@ import torch
 sys.path.insert(0, os.path.dirname(__file__))
 from dreamer_speed import fake_batch  # noqa: E402
 
-from dreamsmooth.backends.dreamer.agent import DreamerAgent  # noqa: E402
+from dreamsmooth.backends.dreamer.agent import DreamerAgent, autocast  # noqa: E402
 from dreamsmooth.backends.dreamer.presets import make_config  # noqa: E402
 
 
@@ -32,16 +32,17 @@ def losses_and_grads(agent: DreamerAgent, batch: dict, bf16: bool, seed: int) ->
     """Losses (floats) and flattened gradients of the world model, actor and critic for one update."""
     groups = {"world model": list(agent.wm.parameters()), "actor": list(agent.ac.actor.parameters()),
               "critic": list(agent.ac.critic.parameters())}
+    cfg = agent.cfg.replace(precision="bfloat16" if bf16 else "float32")
     torch.manual_seed(seed)
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+    with autocast(cfg, agent.device):
         wm_loss, _, starts = agent.wm.loss(batch, None)
     starts.pop("last")
     wm_grad = torch.autograd.grad(wm_loss, groups["world model"], allow_unused=True)
     starts = {k: v.detach() for k, v in starts.items()}
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+    with autocast(cfg, agent.device):
         actor_loss, _, traj = agent.ac.actor_loss(agent.wm, starts)
     actor_grad = torch.autograd.grad(actor_loss, groups["actor"], allow_unused=True, retain_graph=True)
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+    with autocast(cfg, agent.device):
         critic_loss, _ = agent.ac.critic_loss(traj)
     critic_grad = torch.autograd.grad(critic_loss, groups["critic"], allow_unused=True)
 
