@@ -108,7 +108,7 @@ def test_conv_decoder_shape_and_half_offset():
     assert torch.equal(dec(torch.randn(4, 10)), torch.full((4, 6, 64, 64), 0.5))
 
 
-def test_learned_initial_state_is_tanh_of_a_parameter_and_learns():
+def test_learned_initial_state_is_tanh_of_a_parameter_and_learns_from_episode_starts_only():
     torch.manual_seed(0)
     cfg = make_config("tiny")
     rssm = RSSM(cfg, action_dim=2, embed_dim=6)
@@ -137,6 +137,12 @@ def test_learned_initial_state_is_tanh_of_a_parameter_and_learns():
     loss, _, _ = agent.wm.loss(batch)
     (grad,) = torch.autograd.grad(loss, [agent.wm.rssm.core.initial_deter])
     assert float(grad.abs().max()) > 0
+    # only through episode starts: a window that begins mid-episode starts from the initial state
+    # as an input (the reference's train_initial is computed outside its loss), no gradient
+    batch["is_first"] = torch.zeros(B, T, dtype=torch.bool)
+    loss, _, _ = agent.wm.loss(batch)
+    (grad,) = torch.autograd.grad(loss, [agent.wm.rssm.core.initial_deter], allow_unused=True)
+    assert grad is None or float(grad.abs().max()) == 0.0
 
 
 def _batch(B, T, D, A, seed=0):

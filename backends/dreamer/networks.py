@@ -335,7 +335,9 @@ class RSSM(nn.Module):
         same values; S world-model update 1.1x faster in float32, 1.3x in bfloat16).
         """
         B, T = action.shape[:2]
-        stoch, deter = self.initial((B,)) if start is None else start
+        # the reference's window start (train_initial, or the carried state) is an input of its loss,
+        # so the learned initial state gets no gradient from it; only episode starts (below) train it
+        stoch, deter = (x.detach() for x in self.initial((B,))) if start is None else start
         start_deter = self._start_deter(deter) if bool(is_first.any()) else None
         out = {"stoch": [], "deter": [], "post_logits": []}
         for t in range(T):
