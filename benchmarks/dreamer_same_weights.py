@@ -161,6 +161,9 @@ def main() -> None:
     parser.add_argument("--reference", required=True, type=Path, help="same_weights_reference.py's --out")
     parser.add_argument("--out", required=True, type=Path)
     parser.add_argument("--at", type=int, nargs="+", default=[1, 2, 5, 10, 50, 100, 200, 300])
+    parser.add_argument("--initial-grad", action="store_true",
+                        help="ours before session 19: windows start from the learned initial state *with* its "
+                             "gradient (the reference's train_initial has none)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     torch.manual_seed(0)  # unused by the mode-only update; fixes anything else
@@ -175,6 +178,9 @@ def main() -> None:
     ref_params = {n: dict(np.load(args.reference / f"params_{n}.npz")) for n in ("init", "after1", "final")}
     load_reference_params(agent, ref_params["init"], obs_keys)
     init = flat_params(agent)
+    if args.initial_grad:
+        loss = agent.wm.loss
+        agent.wm.loss = lambda batch, start=None: loss(batch, agent.wm.rssm.initial((batch["action"].shape[0],)) if start is None else start)
 
     def ref_flat(name):
         other = DreamerAgent(obs_shapes, int(data["action"].shape[-1]), False, cfg)
@@ -193,7 +199,8 @@ def main() -> None:
     distances[f"after update {len(starts)}"] = rel_distance(flat_params(agent), ref_flat("final"), init)
 
     lines = [f"# Same weights, same batches: ours vs the reference ({len(starts)} updates, modes for the random draws)", "",
-             f"Reference: `{args.reference}` ({ref_rows and 'danijar/dreamerv3 1.5.0'}); ours: `tiny`, float32, torch {torch.__version__}.", "",
+             f"Reference: `{args.reference}` (danijar/dreamerv3 1.5.0); ours: `tiny`, float32, torch {torch.__version__}"
+             + (", `--initial-grad` (the learned initial state trained from every window start, ours before session 19)" if args.initial_grad else "") + ".", "",
              "| quantity | update | reference | ours | rel. diff |", "|---|---:|---:|---:|---:|"]
     for name, (ours_key, ref_fn) in QUANTITIES.items():
         for u in args.at:

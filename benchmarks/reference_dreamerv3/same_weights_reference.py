@@ -106,6 +106,9 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--steps", type=int, default=3000, help="env steps of random data")
     ap.add_argument("--updates", type=int, default=300)
+    ap.add_argument("--reward_scale", type=float, default=1.0,
+                    help="multiply the collected rewards (e.g. 30: lambda-returns whose 5-95 percentile range exceeds 1, "
+                         "so that the return normalisation's scale is exercised)")
     ap.add_argument("--out", required=True)
     args, rest = ap.parse_known_args()
     argv = ["--task", f"dmc_{args.task}", "--seed", str(args.seed), "--run.train_ratio", "128",
@@ -119,6 +122,7 @@ def main():
 
     env = rr.make_env(config, args.seed)
     data = collect(env, args.steps, args.seed)
+    data["reward"] = (data["reward"] * args.reward_scale).astype(data["reward"].dtype)
     starts = window_starts(data, config.batch_length, args.updates, config.batch_size, args.seed)
     np.savez(out / "data.npz", starts=starts, **data)
 
