@@ -47,7 +47,7 @@ QUANTITIES = {
     "world-model loss": ("wm/loss", lambda r: r["model_loss_mean"]),
     "dyn loss": ("wm/dyn_loss", lambda r: r["dyn_loss_mean"]),
     "rep loss": ("wm/rep_loss", lambda r: r["rep_loss_mean"]),
-    "vector (decoder) loss": ("wm/vector_loss", lambda r: sum(v for k, v in r.items() if k.endswith("_loss_mean") and k.split("_loss")[0] not in ("dyn", "rep", "reward", "cont", "model"))),
+    "decoder loss": ("wm/decoder_loss", lambda r: sum(v for k, v in r.items() if k.endswith("_loss_mean") and k.split("_loss")[0] not in ("dyn", "rep", "reward", "cont", "model"))),
     "reward loss": ("wm/reward_loss", lambda r: r["reward_loss_mean"]),
     "cont loss": ("wm/cont_loss", lambda r: r["cont_loss_mean"]),
     "posterior entropy": ("wm/post_entropy", lambda r: r["post_ent_mean"]),
@@ -104,15 +104,24 @@ def load_reference_params(agent: DreamerAgent, ref: dict[str, np.ndarray], obs_k
         sd[f"{ours}.bias"] = t(np.concatenate([r(f"{n}/bias") for n in theirs_list], 0))
 
     wm, beh = "agent/wm", "agent/task_behavior"
-    dense("wm.encoder.mlp.hidden.0", f"{wm}/enc/mlp/h0")
+    pixels = f"{wm}/enc/cnn/s0res/kernel".replace("/", ".") in ref
+    if pixels:
+        _load_cnns(sd, ref, agent, deter)
+    else:
+        dense("wm.encoder.mlp.hidden.0", f"{wm}/enc/mlp/h0")
     sd["wm.rssm.core.initial_deter"] = t(r(f"{wm}/rssm/initial"))
     for name in ("img_in", "img_out", "obs_out"):
         dense(f"wm.rssm.core.{name}", f"{wm}/rssm/{name}")
     dense("wm.rssm.core.gru.gates", f"{wm}/rssm/gru")
     out("wm.rssm.core.img_stats", [f"{wm}/rssm/img_stats"])
     out("wm.rssm.core.obs_stats", [f"{wm}/rssm/obs_stats"])
-    dense("wm.decoder.mlp.hidden.0", f"{wm}/dec/mlp/h0", head_input=True)
-    out("wm.decoder.mlp.out", [f"{wm}/dec/mlp/dist_{k}/out" for k in obs_keys])
+    if pixels:  # the posterior's input is [deter, embed]: the embed rows from (h, w, c) to (c, h, w) order
+        k = r(f"{wm}/rssm/obs_out/kernel")
+        perm = _hwc_to_chw(agent.wm.encoder.cnn.out_dim // 16, 4)
+        sd["wm.rssm.core.obs_out.linear.weight"] = t(np.concatenate([k[:deter], k[deter:][perm]], 0).T)
+    else:
+        dense("wm.decoder.mlp.hidden.0", f"{wm}/dec/mlp/h0", head_input=True)
+        out("wm.decoder.mlp.out", [f"{wm}/dec/mlp/dist_{k}/out" for k in obs_keys])
     for ours, theirs in (("wm.reward_head", f"{wm}/rew"), ("wm.cont_head", f"{wm}/cont"),
                          ("ac.critic", f"{beh}/critic/net"), ("ac.slow_critic", f"{beh}/critic/slow")):
         dense(f"{ours}.hidden.0", f"{theirs}/h0", head_input=True)
@@ -130,6 +139,43 @@ def load_reference_params(agent: DreamerAgent, ref: dict[str, np.ndarray], obs_k
             params[name].copy_(value)
 
 
+def _hwc_to_chw(channels: int, size: int) -> np.ndarray:
+    """perm[j] = the (h, w, c)-ordered index of our (c, h, w)-ordered index j of a [size, size, channels] map."""
+    c, h, w = np.meshgrid(np.arange(channels), np.arange(size), np.arange(size), indexing="ij")
+    return ((h * size + w) * channels + c).reshape(-1)
+
+
+def _load_cnns(sd: dict, ref: dict, agent: DreamerAgent, deter: int) -> None:
+    """The reference's image encoder and decoder (NHWC, ``s{i}res`` 4 x 4 stride-2 convolutions)
+    into ours (NCHW). Convolution kernels HWIO -> [out, in, kh, kw]. The reference's transposed
+    convolutions (``jax.lax.conv_transpose``, kernel HWOI, not flipped) are correlations of the
+    dilated input with the kernel as stored, torch's ``ConvTranspose2d`` with the spatially flipped
+    kernel: [in, out, kh, kw] = kernel[::-1, ::-1] transposed."""
+    t = lambda a: torch.from_numpy(np.ascontiguousarray(a))  # noqa: E731
+    r = lambda name: ref[name.replace("/", ".")]  # noqa: E731
+    enc, dec = "agent/wm/enc/cnn", "agent/wm/dec/cnn"
+    for i in range(len(agent.wm.encoder.cnn.net) // 3):
+        sd[f"wm.encoder.cnn.net.{3 * i}.weight"] = t(r(f"{enc}/s{i}res/kernel").transpose(3, 2, 0, 1))
+        sd[f"wm.encoder.cnn.net.{3 * i + 1}.weight"] = t(r(f"{enc}/s{i}res/norm/scale"))
+        sd[f"wm.encoder.cnn.net.{3 * i + 1}.bias"] = t(r(f"{enc}/s{i}res/norm/bias"))
+    cnn = agent.wm.decoder.cnn
+    channels = cnn.inp.out_features // cnn.minres**2
+    perm = _hwc_to_chw(channels, cnn.minres)
+    k = r(f"{dec}/in/kernel")
+    k = np.concatenate([k[deter:], k[:deter]], 0)  # inputs [deter, stoch] -> ours [stoch, deter]
+    sd["wm.decoder.cnn.inp.weight"] = t(k[:, perm].T)
+    sd["wm.decoder.cnn.inp.bias"] = t(r(f"{dec}/in/bias")[perm])
+    stages = (len(cnn.net) + 2) // 3
+    for i in range(stages):
+        kernel = r(f"{dec}/s{i}res/kernel")[::-1, ::-1]  # [kh, kw, out, in]
+        sd[f"wm.decoder.cnn.net.{3 * i}.weight"] = t(kernel.transpose(3, 2, 0, 1))
+        if i < stages - 1:
+            sd[f"wm.decoder.cnn.net.{3 * i + 1}.weight"] = t(r(f"{dec}/s{i}res/norm/scale"))
+            sd[f"wm.decoder.cnn.net.{3 * i + 1}.bias"] = t(r(f"{dec}/s{i}res/norm/bias"))
+        else:
+            sd[f"wm.decoder.cnn.net.{3 * i}.bias"] = t(r(f"{dec}/s{i}res/bias"))
+
+
 def flat_params(agent: DreamerAgent) -> dict[str, torch.Tensor]:
     groups = {"world model": agent.wm, "actor": agent.ac.actor, "critic": agent.ac.critic}
     return {g: torch.cat([p.detach().flatten() for p in m.parameters()]) for g, m in groups.items()}
@@ -138,12 +184,16 @@ def flat_params(agent: DreamerAgent) -> dict[str, torch.Tensor]:
 def batch_of(data: dict, starts: np.ndarray, length: int, obs_keys: list[str]) -> dict:
     """The reference's windows at ``starts`` in our layout (see the module docstring)."""
     idx = starts[:, None] + np.arange(length)[None]  # [B, L]
-    obs = {k: torch.from_numpy(data[k][idx]).float() for k in obs_keys}
+    def obs_at(k, i):
+        x = torch.from_numpy(data[k][i])
+        return x.permute(0, 1, 4, 2, 3).contiguous() if x.ndim == 5 else x.float()  # images: HWC uint8 -> CHW
+
+    obs = {k: obs_at(k, idx) for k in obs_keys}
     action = torch.from_numpy(data["action"][idx - 1]).float()
     action[:, 0] = 0.0
     return {
         "obs": obs,
-        "obs_first": {k: torch.from_numpy(data[k][idx - 1]).float() for k in obs_keys},
+        "obs_first": {k: obs_at(k, idx - 1) for k in obs_keys},
         "action": action,
         "reward": torch.from_numpy(data["reward"][idx]).float(),
         "reward_raw": torch.from_numpy(data["reward"][idx]).float(),
@@ -170,9 +220,10 @@ def main() -> None:
     data = dict(np.load(args.reference / "data.npz"))
     ref_rows = [json.loads(line) for line in open(args.reference / "metrics.jsonl")]
     starts = data["starts"][: len(ref_rows)]
-    obs_keys = [k for k in data if k not in NOT_OBS]
+    # with images the reference's dmc_vision block encodes and decodes the image only
+    obs_keys = ["image"] if "image" in data else [k for k in data if k not in NOT_OBS]
     cfg = make_config("tiny", precision="float32")
-    obs_shapes = {k: tuple(data[k].shape[1:]) for k in obs_keys}
+    obs_shapes = {k: (data[k].shape[3], *data[k].shape[1:3]) if data[k].ndim == 4 else tuple(data[k].shape[1:]) for k in obs_keys}
     patch_modes()
     agent = DreamerAgent(obs_shapes, int(data["action"].shape[-1]), False, cfg)
     ref_params = {n: dict(np.load(args.reference / f"params_{n}.npz")) for n in ("init", "after1", "final")}
@@ -192,6 +243,7 @@ def main() -> None:
     with open(args.out / "ours_metrics.jsonl", "w") as f:
         for i, rows in enumerate(starts):
             metrics = agent.train_step(batch_of(data, rows, cfg.batch_length, obs_keys))
+            metrics["wm/decoder_loss"] = metrics["wm/vector_loss"] + metrics["wm/image_loss"]
             ours_rows.append(metrics)
             f.write(json.dumps({"update": i + 1, **metrics}) + "\n")
             if i == 0:

@@ -124,13 +124,15 @@ def make_config(argv):
     return config
 
 
-def make_env(config, seed):
+def make_env(config, seed, render=False):
+    """The DMC env of ``config.task`` in the reference's wrappers; ``render=True`` adds the 64 x 64
+    ``image`` observation (the same-weights pixel check; the learning runs are proprio only)."""
     from embodied.envs.dmc import DMC
 
     suite, task = config.task.split("_", 1)
     assert suite == "dmc", config.task
     kw = dict(config.env.dmc)
-    env = DMC(task, repeat=kw["repeat"], size=tuple(kw["size"]), camera=kw["camera"], render=False)
+    env = DMC(task, repeat=kw["repeat"], size=tuple(kw["size"]), camera=kw["camera"], render=render)
     if seed is not None:  # dm_control suite.load(domain, task) draws its own seed; fix it per run
         env._dmenv.task._random = np.random.RandomState(seed)
     env = wrap_env(env, config)

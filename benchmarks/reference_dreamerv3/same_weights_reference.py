@@ -7,7 +7,7 @@ by its mode, so that the run is deterministic and ours can repeat it from the sa
 
 Writes to ``--out``:
 - ``data.npz``: ``--steps`` agent steps of the env under a uniform random policy (the reference's
-  keys: position, velocity, ... [N, D]; reward, is_first, is_last, is_terminal [N]; ``action`` [N, A]
+  keys: position, velocity, ... [N, D], with ``--pixels 1`` also image [N, 64, 64, 3] uint8; reward, is_first, is_last, is_terminal [N]; ``action`` [N, A]
   the action taken *at* step t), and ``starts`` [updates, batch_size]: the first index of every window;
 - ``params_init.npz`` / ``params_after1.npz`` / ``params_final.npz``: the reference's parameters
   (``/`` in names replaced by ``.``) before training, after the first and after the last update;
@@ -109,10 +109,14 @@ def main():
     ap.add_argument("--reward_scale", type=float, default=1.0,
                     help="multiply the collected rewards (e.g. 30: lambda-returns whose 5-95 percentile range exceeds 1, "
                          "so that the return normalisation's scale is exercised)")
+    ap.add_argument("--pixels", type=int, default=0,
+                    help="1: 64 x 64 image observations (the reference's dmc_vision block instead of dmc_proprio)")
     ap.add_argument("--out", required=True)
     args, rest = ap.parse_known_args()
     argv = ["--task", f"dmc_{args.task}", "--seed", str(args.seed), "--run.train_ratio", "128",
             "--jax.metrics_every", "1", *rest]
+    if args.pixels:
+        argv = ["--configs", "defaults", "dmc_vision", "tiny", *argv]
     config = rr.make_config(argv)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -120,7 +124,7 @@ def main():
     rr.patch_action_repeat()
     patch_modes()
 
-    env = rr.make_env(config, args.seed)
+    env = rr.make_env(config, args.seed, render=bool(args.pixels))
     data = collect(env, args.steps, args.seed)
     data["reward"] = (data["reward"] * args.reward_scale).astype(data["reward"].dtype)
     starts = window_starts(data, config.batch_length, args.updates, config.batch_size, args.seed)
