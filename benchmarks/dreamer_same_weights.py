@@ -77,6 +77,7 @@ def patch_modes() -> None:
 
     networks.RSSM.sample = sample
     dists.BoundedNormal.sample = lambda self: self.loc
+    dists.OneHotST.sample = lambda self: self.mode() + self.probs - self.probs.detach()
 
 
 def _heads_kernel(kernel: np.ndarray, deter: int) -> torch.Tensor:
@@ -127,7 +128,10 @@ def load_reference_params(agent: DreamerAgent, ref: dict[str, np.ndarray], obs_k
         dense(f"{ours}.hidden.0", f"{theirs}/h0", head_input=True)
         out(f"{ours}.out", [f"{theirs}/dist_out/out"])
     dense("ac.actor.hidden.0", f"{beh}/ac/actor/h0", head_input=True)
-    out("ac.actor.out", [f"{beh}/ac/actor/dist_out/out", f"{beh}/ac/actor/dist_out/std"])  # BoundedNormal: [mean, std]
+    if agent.discrete:
+        out("ac.actor.out", [f"{beh}/ac/actor/dist_out/out"])
+    else:
+        out("ac.actor.out", [f"{beh}/ac/actor/dist_out/out", f"{beh}/ac/actor/dist_out/std"])  # BoundedNormal: [mean, std]
     params = dict(agent.named_parameters())
     missing = set(params) - set(sd)
     if missing:
@@ -190,6 +194,7 @@ def batch_of(data: dict, starts: np.ndarray, length: int, obs_keys: list[str]) -
 
     obs = {k: obs_at(k, idx) for k in obs_keys}
     action = torch.from_numpy(data["action"][idx - 1]).float()
+    action = action.flatten(2)  # discretized actions [dims, bins] -> the flat one-hot vector the RSSM sees
     action[:, 0] = 0.0
     return {
         "obs": obs,
@@ -225,7 +230,10 @@ def main() -> None:
     cfg = make_config("tiny", precision="float32")
     obs_shapes = {k: (data[k].shape[3], *data[k].shape[1:3]) if data[k].ndim == 4 else tuple(data[k].shape[1:]) for k in obs_keys}
     patch_modes()
-    agent = DreamerAgent(obs_shapes, int(data["action"].shape[-1]), False, cfg)
+    # --discretize on the reference side: one-hot actions [N, dims, bins]
+    discrete = data["action"].ndim == 3
+    action_dim = int(np.prod(data["action"].shape[1:]))
+    agent = DreamerAgent(obs_shapes, action_dim, discrete, cfg)
     ref_params = {n: dict(np.load(args.reference / f"params_{n}.npz")) for n in ("init", "after1", "final")}
     load_reference_params(agent, ref_params["init"], obs_keys)
     init = flat_params(agent)
@@ -234,7 +242,7 @@ def main() -> None:
         agent.wm.loss = lambda batch, start=None: loss(batch, agent.wm.rssm.initial((batch["action"].shape[0],)) if start is None else start)
 
     def ref_flat(name):
-        other = DreamerAgent(obs_shapes, int(data["action"].shape[-1]), False, cfg)
+        other = DreamerAgent(obs_shapes, action_dim, discrete, cfg)
         load_reference_params(other, ref_params[name], obs_keys)
         return flat_params(other)
 

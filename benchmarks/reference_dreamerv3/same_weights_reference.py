@@ -72,7 +72,10 @@ def collect(env, steps: int, seed: int) -> dict[str, np.ndarray]:
     act_space = env.act_space["action"]
     rows, reset = [], True
     for _ in range(steps):
-        action = rng.uniform(-1, 1, (1, *act_space.shape)).astype(np.float32)
+        if act_space.discrete:  # --discretize: one-hot [dims, bins], a uniform bin per dim
+            action = np.eye(act_space.shape[-1], dtype=np.float32)[rng.integers(0, act_space.shape[-1], act_space.shape[:-1])][None]
+        else:
+            action = rng.uniform(-1, 1, (1, *act_space.shape)).astype(np.float32)
         obs = env.step({"action": action, "reset": np.array([reset])})
         obs = {k: v[0] for k, v in obs.items() if not k.startswith("log_")}
         obs["action"] = action[0]  # the action taken at this step (sent with the next env.step)
@@ -111,10 +114,15 @@ def main():
                          "so that the return normalisation's scale is exercised)")
     ap.add_argument("--pixels", type=int, default=0,
                     help="1: 64 x 64 image observations (the reference's dmc_vision block instead of dmc_proprio)")
+    ap.add_argument("--discretize", type=int, default=0,
+                    help="N > 0: the reference's DiscretizeAction wrapper (N bins per action dim, one-hot): "
+                         "discrete actions, so the onehot actor and its REINFORCE gradient are compared")
     ap.add_argument("--out", required=True)
     args, rest = ap.parse_known_args()
     argv = ["--task", f"dmc_{args.task}", "--seed", str(args.seed), "--run.train_ratio", "128",
             "--jax.metrics_every", "1", *rest]
+    if args.discretize:
+        argv += ["--wrapper.discretize", str(args.discretize)]
     if args.pixels:
         argv = ["--configs", "defaults", "dmc_vision", "tiny", *argv]
     config = rr.make_config(argv)
