@@ -1,0 +1,13 @@
+- algo=dreamer
+- algo.preset=tiny
+- algo.precision=float32
+- env=dmc-cartpole-swingup
+- smooth=none
+- seed=1
+- steps=10000
+- eval_every=2000
+- eval_episodes=5
+- checkpoint_every=5000
+- threads=1
+- progress=false
+- logger=csv
