@@ -34,7 +34,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch.nn import functional as F
 
 from dreamsmooth.backends.dreamer import dists, networks
 from dreamsmooth.backends.dreamer.agent import DreamerAgent
@@ -68,22 +67,19 @@ QUANTITIES = {
 
 def patch_modes() -> None:
     """The two random draws of an update -> their modes, as the reference half does."""
-
-    def sample(self, logits):
-        probs = logits.softmax(-1)
-        probs = (1.0 - self.unimix) * probs + self.unimix / probs.shape[-1]
-        one_hot = F.one_hot(probs.argmax(-1), probs.shape[-1]).to(probs.dtype)
-        return (probs + (one_hot - probs).detach()).flatten(-2)
-
-    networks.RSSM.sample = sample
-    dists.BoundedNormal.sample = lambda self: self.loc
     dists.OneHotST.sample = lambda self: self.mode() + self.probs - self.probs.detach()
+    networks.RSSM.sample = lambda self, logits: dists.OneHotST(logits, self.unimix).sample().flatten(-2)
+    dists.BoundedNormal.sample = lambda self: self.loc
+
+
+def _ours_feature_rows(kernel: np.ndarray, deter: int) -> np.ndarray:
+    """Rows of a kernel whose inputs are the reference's features [deter, stoch] -> our order [stoch, deter]."""
+    return np.concatenate([kernel[deter:], kernel[:deter]], 0)
 
 
 def _heads_kernel(kernel: np.ndarray, deter: int) -> torch.Tensor:
-    """A reference head's first kernel [deter + stoch, out] (inputs [deter, stoch]) -> our
-    Linear weight [out, stoch + deter] (our features are [stoch, deter])."""
-    return torch.from_numpy(np.concatenate([kernel[deter:], kernel[:deter]], 0).T.copy())
+    """A reference head's first kernel [deter + stoch, out] -> our Linear weight [out, stoch + deter]."""
+    return torch.from_numpy(_ours_feature_rows(kernel, deter).T.copy())
 
 
 def load_reference_params(agent: DreamerAgent, ref: dict[str, np.ndarray], obs_keys: list[str]) -> None:
@@ -166,7 +162,7 @@ def _load_cnns(sd: dict, ref: dict, agent: DreamerAgent, deter: int) -> None:
     channels = cnn.inp.out_features // cnn.minres**2
     perm = _hwc_to_chw(channels, cnn.minres)
     k = r(f"{dec}/in/kernel")
-    k = np.concatenate([k[deter:], k[:deter]], 0)  # inputs [deter, stoch] -> ours [stoch, deter]
+    k = _ours_feature_rows(k, deter)
     sd["wm.decoder.cnn.inp.weight"] = t(k[:, perm].T)
     sd["wm.decoder.cnn.inp.bias"] = t(r(f"{dec}/in/bias")[perm])
     stages = (len(cnn.net) + 2) // 3

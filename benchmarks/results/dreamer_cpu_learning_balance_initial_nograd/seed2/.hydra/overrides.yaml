@@ -1,0 +1,13 @@
+- algo=dreamer
+- algo.preset=tiny
+- env=dmc-cartpole-balance
+- smooth=none
+- steps=20000
+- seed=2
+- eval_every=2000
+- eval_episodes=5
+- algo.precision=float32
+- threads=1
+- progress=false
+- logger=csv
+- checkpoint_every=5000
