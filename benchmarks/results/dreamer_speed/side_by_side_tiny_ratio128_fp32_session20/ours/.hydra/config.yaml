@@ -1,0 +1,71 @@
+algo:
+  name: dreamer
+  entry: dreamsmooth.backends.dreamer:train
+  preset: tiny
+  size: null
+  observations:
+  - observation
+  - pixels
+  arch: null
+  deter: null
+  units: null
+  layers: null
+  cnn_depth: null
+  stoch: null
+  classes: null
+  unimix: null
+  free_bits: null
+  dyn_scale: null
+  rep_scale: null
+  twohot_space: null
+  reward_layers: null
+  reward_units: null
+  reward_loss: null
+  imag_horizon: null
+  horizon: null
+  return_lambda: null
+  actent: null
+  actor_grad_cont: null
+  actor_minstd: null
+  actor_maxstd: null
+  slow_critic_fraction: null
+  optimizer: null
+  model_lr: null
+  actor_lr: null
+  critic_lr: null
+  batch_size: null
+  batch_length: null
+  train_ratio: 128
+  replay_size: null
+  carry_state: null
+  replay_storage: null
+  prefill: null
+  collect_chunk: null
+  num_envs: null
+  precision: null
+  compile: null
+  sparse_threshold: null
+env:
+  name: dmc-cartpole-balance
+  options: {}
+smooth:
+  kernel: none
+  gamma: 1.0
+  boundary: return_preserving
+seed: 0
+replay:
+  oversample_sparse: 0.0
+  sparse_threshold: 50
+  sparse_reward: smoothed
+steps: 2000
+eval_every: 2000
+eval_episodes: 1
+checkpoint_every: 2000
+checkpoint_minutes: 5
+log_every: 250
+device: auto
+logger: csv
+video: auto
+threads: 1
+progress: false
+plot: false

@@ -1,0 +1,15 @@
+- algo=dreamer
+- algo.preset=tiny
+- env=dmc-cartpole-balance
+- smooth=none
+- seed=0
+- steps=2000
+- eval_every=2000
+- eval_episodes=1
+- log_every=250
+- checkpoint_every=2000
+- threads=1
+- progress=false
+- logger=csv
+- algo.train_ratio=128
+- plot=false
