@@ -101,8 +101,10 @@ class RewardSmoothing(Transform):
     (or ``rb.append_transform(RewardSmoothing(...))``) is all a user writes. On
     ``rb.extend(data)`` (the inverse path) the transform
 
-    - reads ``("next", "reward")`` (shape ``[*B, T]`` or ``[*B, T, 1]``) and the episode
-      ends from ``("next", "done")`` (or ``terminated | truncated`` if ``done`` is absent);
+    - reads ``("next", "reward")`` (shape ``[*B, T]`` or ``[*B, T, 1]``, floating point) and
+      the episode ends from ``("next", "done")`` (or ``terminated | truncated`` if ``done`` is
+      absent), which must be bool, as torchrl writes them and as :class:`RewardSmoother`
+      takes ``done`` (0/1 or float flags are refused: pass ``done.bool()``);
     - writes the smoothed reward in place and keeps the original under
       ``("next", "reward_raw")``;
     - returns the data unchanged on sample.
@@ -112,7 +114,8 @@ class RewardSmoothing(Transform):
     final: when ``smoother.future_radius`` later steps of its episode have arrived or its
     episode has ended. Each open episode keeps at most ``past_radius`` rewards (one value
     for EMA) and ``future_radius`` pending steps, so memory and delay are O(kernel
-    radius). Streams are told apart by ``("collector", "traj_ids")`` when present (any
+    radius). Streams are told apart by ``("collector", "traj_ids")`` when present (an
+    integer dtype; float ids are refused; any
     chunk layout works, including a ``[B, T]`` batch flattened with ``reshape(-1)``),
     otherwise by batch row: a flat ``[T]`` chunk without trajectory ids must be ONE env's
     consecutive steps, and row b of a ``[B, T]`` batch is env b in every chunk (the number
@@ -384,6 +387,11 @@ class RewardSmoothing(Transform):
         ids = flat.get(self.traj_key)
         if ids.shape not in (flat.batch_size, flat.batch_size + (1,)):
             raise ValueError(f"{self.traj_key} must have shape [N] or [N, 1] per step, got {tuple(ids.shape)}")
+        if ids.dtype == torch.bool or ids.is_floating_point() or ids.is_complex():
+            raise ValueError(
+                f"{self.traj_key} must be integer trajectory ids (an integer dtype, as torchrl collectors write "
+                f"int64), got dtype {ids.dtype}: float ids would be truncated and NaN ids have no stream"
+            )
         return True, ids.reshape(-1).cpu().numpy().astype(np.int64)
 
     def _group_streams(self, flat, key, rewards, done, row, batch_dims: int):
@@ -603,7 +611,14 @@ class RewardSmoothing(Transform):
                 f"RewardSmoothing needs episode ends under {self.done_key} (or {self.terminated_key} / {self.truncated_key})"
             )
         for k in present:
-            shape = tuple(flat.get(k).shape)
+            value = flat.get(k)
+            if not isinstance(value, torch.Tensor) or value.dtype != torch.bool:
+                raise ValueError(
+                    f"{k} must be a bool tensor (True at an episode's last step), as torchrl writes it and as "
+                    f"RewardSmoother's done takes it; got {getattr(value, 'dtype', type(value).__name__)}. "
+                    f"Convert it with done.bool() if 0/1 is what you mean"
+                )
+            shape = tuple(value.shape)
             if shape not in (tuple(flat.batch_size), tuple(flat.batch_size) + (1,)):
                 raise ValueError(
                     f"{k} must have shape [N] or [N, 1] per step (one env per step), got {shape}: several entries "
@@ -611,10 +626,10 @@ class RewardSmoothing(Transform):
                     f"pass [B, T] batches with one env per row, or flatten with trajectory ids under {self.traj_key}"
                 )
         if self.done_key in keys:
-            return flat.get(self.done_key).reshape(-1).cpu().numpy().astype(bool)
+            return flat.get(self.done_key).reshape(-1).cpu().numpy().copy()
         d = np.zeros(flat.numel(), dtype=bool)
         for k in present:
-            d |= flat.get(k).reshape(-1).cpu().numpy().astype(bool)
+            d |= flat.get(k).reshape(-1).cpu().numpy()
         return d
 
     def _as_reward(self, smoothed: np.ndarray, reward: torch.Tensor) -> torch.Tensor:

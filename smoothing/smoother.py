@@ -158,7 +158,10 @@ class RewardSmoother:
                 if m.shape != shape:
                     raise ValueError(f"{name} must have the same shape as rewards {tuple(shape)}, got {tuple(m.shape)}")
                 if m.dtype != bool:
-                    raise ValueError(f"{name} must be a boolean mask, got dtype {m.dtype}")
+                    raise ValueError(
+                        f"{name} must be a boolean mask (bool dtype, True at an episode's last step), got dtype "
+                        f"{m.dtype}; 0/1 or float flags are refused, convert them with .astype(bool) / .bool()"
+                    )
                 d |= m.reshape(rows.shape)
             out = self._smooth_rows_with_done(rows.astype(np.float64), d)
         else:
@@ -231,7 +234,7 @@ class RewardSmoother:
         """Smooth a flat stream of steps split into segments; the engine behind every call.
 
         Args:
-            r: float64 rewards ``[N]``.
+            r: finite rewards ``[N]``, a floating numpy array (computed in float64).
             first: bool ``[N]``, True where an episode starts (start-boundary handling).
             last: bool ``[N]``, True where an episode ends (end-boundary handling).
             brk: bool ``[N]``, True where the stream is cut after this step without an
@@ -242,11 +245,25 @@ class RewardSmoother:
         array is a cut too. Values within ``future_radius`` of an open segment end, or
         within ``past_radius`` of an open segment start, are not final (they lack data).
         Returns float64 ``[N]``.
+
+        Raises:
+            ValueError: ``r`` is not a finite 1-D floating array, a mask is not a bool
+                array of ``r``'s shape, or ``first`` marks an episode start at a step
+                that does not follow a cut (the step before neither ``last`` nor ``brk``).
         """
+        r = _check_stream(r)
         N = r.shape[0]
+        first, last, brk = (_check_stream_mask(m, name, N) for m, name in ((first, "first"), (last, "last"), (brk, "brk")))
         if N == 0:
             return r.copy()
         cut = last | brk
+        inside = np.flatnonzero(first[1:] & ~cut[:-1])
+        if len(inside):
+            t = int(inside[0]) + 1
+            raise ValueError(
+                f"first[{t}] is True but step {t - 1} is not a cut (last and brk are False there): an episode can "
+                f"start only at step 0 or right after a step with last or brk True"
+            )
         cut[-1] = True
         seg_last = np.flatnonzero(cut)
         seg_first = np.r_[0, seg_last[:-1] + 1]
@@ -308,6 +325,24 @@ class RewardSmoother:
         if rp:
             y[last] /= 1.0 - alpha
         return y
+
+
+def _check_stream(r) -> np.ndarray:
+    """``smooth_segments``' rewards: a finite 1-D floating numpy array, as float64."""
+    if not isinstance(r, np.ndarray) or r.ndim != 1 or r.dtype.kind != "f":
+        what = type(r).__name__ if not isinstance(r, np.ndarray) else f"{r.dtype} array of shape {r.shape}"
+        raise ValueError(f"r must be a 1-D floating numpy array [N], got {what}")
+    if not _all_finite(r):
+        raise ValueError(f"r must be finite; found NaN or inf at index {int(np.flatnonzero(~np.isfinite(r))[0])}")
+    return r.astype(np.float64, copy=False)
+
+
+def _check_stream_mask(m, name: str, n: int) -> np.ndarray:
+    """``smooth_segments``' masks: bool numpy arrays ``[N]``, the shape of the rewards."""
+    if not isinstance(m, np.ndarray) or m.dtype != bool or m.shape != (n,):
+        what = type(m).__name__ if not isinstance(m, np.ndarray) else f"{m.dtype} array of shape {m.shape}"
+        raise ValueError(f"{name} must be a bool numpy array of shape ({n},), the shape of r; got {what}")
+    return m
 
 
 def _leak_matrix(taps: np.ndarray, n: int) -> np.ndarray:

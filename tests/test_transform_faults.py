@@ -2,7 +2,8 @@
 reference (scipy's gaussian_filter1d, a hand-computed case, or a property), not the code's own output.
 
 6: flush on an ndim=2 storage; 7: [B, T] input into an ndim=1 storage; 8: several envs' steps in one
-stream without trajectory ids; 9: bad shapes, dtypes, grad, overflow and huge kernels or tiny gamma.
+stream without trajectory ids; 9: bad shapes, dtypes, grad, overflow and huge kernels or tiny gamma;
+10: smooth_segments masks, trajectory ids and done flags that cannot be smoothed correctly.
 """
 
 from __future__ import annotations
@@ -350,3 +351,111 @@ def test_ema_near_one_with_many_short_segments_equals_the_recurrence():
         ref[i] = y
     ref[-1] /= 1 - alpha
     np.testing.assert_allclose(got[500:2500], ref, rtol=1e-9, atol=1e-9)
+
+
+# ---------------------------------------------------------------- 10: segments, trajectory ids, done flags
+def tent():
+    """f_{-1} = f_1 = 1/4, f_0 = 1/2; gamma 1, return-preserving: small enough to compute by hand."""
+    return RewardSmoother("custom", offsets=[-1, 0, 1], weights=[0.25, 0.5, 0.25])
+
+
+def one_episode(n: int):
+    first, last = np.zeros(n, bool), np.zeros(n, bool)
+    first[0], last[-1] = True, True
+    return first, last, np.zeros(n, bool)
+
+
+def test_smooth_segments_matches_hand_computed_values():
+    # r_0 = 4 at the start: f_0 stays, f_{-1} moves to step 1, f_1 (target step -1) is clipped onto step 0.
+    np.testing.assert_allclose(tent().smooth_segments(np.array([4.0, 0, 0, 0]), *one_episode(4)), [3, 1, 0, 0])
+    np.testing.assert_allclose(tent().smooth_segments(np.array([0, 0, 4.0, 0]), *one_episode(4)), [0, 1, 2, 1])
+
+
+@pytest.mark.parametrize("which", ["first", "last", "brk"])
+@pytest.mark.parametrize("bad", [np.zeros(5, bool), np.zeros(11, bool), np.zeros((10, 1), bool), np.zeros(10, np.int64)],
+                         ids=["short", "long", "column", "int"])
+def test_smooth_segments_refuses_a_mask_of_the_wrong_length_or_dtype(which, bad):
+    masks = dict(zip(("first", "last", "brk"), one_episode(10)))
+    masks[which] = bad
+    with pytest.raises(ValueError, match=rf"{which} must be a bool numpy array of shape \(10,\)"):
+        tent().smooth_segments(np.full(10, 1.0), **masks)
+
+
+def test_smooth_segments_refuses_an_episode_start_that_does_not_follow_a_cut():
+    first, last, brk = one_episode(6)
+    first[3] = True  # steps 2 and 3 are in one segment: no boundary could be applied there
+    with pytest.raises(ValueError, match=r"first\[3\] is True but step 2 is not a cut"):
+        tent().smooth_segments(np.array([0, 0, 4.0, 0, 0, 0]), first, last, brk)
+    last[2] = True  # with the episode end before it, it is two episodes: [0, 0, 4] and [0, 0, 0]
+    np.testing.assert_allclose(tent().smooth_segments(np.array([0, 0, 4.0, 0, 0, 0]), first, last, brk),
+                               [0, 1, 3, 0, 0, 0])
+
+
+@pytest.mark.parametrize("r", [np.array([0.0, np.nan, 1.0]), np.array([0.0, np.inf, 1.0]), np.zeros((3, 1)), np.arange(3)],
+                         ids=["nan", "inf", "2-D", "int"])
+def test_smooth_segments_refuses_rewards_it_cannot_smooth(r):
+    with pytest.raises(ValueError, match=r"^r must be"):
+        tent().smooth_segments(r, *one_episode(3))
+
+
+def traj_chunk(ids, done=None) -> TensorDict:
+    """Two trajectories interleaved: rewards 4 at step 0 of each, episodes of two steps."""
+    n = len(ids)
+    done = torch.tensor([False, False, True, True][:n])[:, None] if done is None else done
+    return TensorDict({"next": {"reward": torch.tensor([4.0, 4.0, 0.0, 0.0])[:, None], "done": done},
+                       "collector": {"traj_ids": ids}}, batch_size=[n])
+
+
+def test_integer_trajectory_ids_keep_interleaved_episodes_apart():
+    rb = ReplayBuffer(storage=LazyTensorStorage(10), transform=RewardSmoothing(tent()))
+    rb.extend(traj_chunk(torch.tensor([0, 1, 0, 1])))
+    got = rb[:]
+    # each trajectory is [4, 0]: step 0 keeps f_0 + f_1 (clipped) = 3, step 1 gets f_{-1} = 1
+    assert got["collector", "traj_ids"].tolist() == [0, 0, 1, 1]
+    np.testing.assert_allclose(got["next", "reward"].reshape(-1).numpy(), [3, 1, 3, 1])
+
+
+@pytest.mark.parametrize("ids", [torch.tensor([0.0, 0.5, 0.0, 0.5]), torch.tensor([0.0, float("nan"), 0.0, float("nan")]),
+                                 torch.tensor([False, True, False, True])], ids=["float", "nan", "bool"])
+def test_non_integer_trajectory_ids_are_refused(ids):
+    t = RewardSmoothing(tent())
+    rb = ReplayBuffer(storage=LazyTensorStorage(10), transform=t)
+    with pytest.raises(ValueError, match=r"traj_ids.*must be integer trajectory ids.*got dtype"):
+        rb.extend(traj_chunk(ids))
+    assert len(rb) == 0 and t.pending_steps == 0
+
+
+NOT_BOOL = [np.int64, np.float32, np.uint8]
+
+
+@pytest.mark.parametrize("dtype", NOT_BOOL, ids=lambda d: d.__name__)
+def test_smoother_and_transform_refuse_the_same_non_bool_done(dtype):
+    flags = np.array([0, 1, 0, 0], dtype=dtype)[:, None]
+    with pytest.raises(ValueError, match=r"done must be a boolean mask"):
+        tent()(np.array([4.0, 0, 4, 0])[:, None], done=flags)
+    rb = ReplayBuffer(storage=LazyTensorStorage(10), transform=RewardSmoothing(tent()))
+    td = TensorDict({"next": {"reward": torch.tensor([4.0, 0, 4, 0])[:, None], "done": torch.from_numpy(flags)}}, batch_size=[4])
+    with pytest.raises(ValueError, match=r"\('next', 'done'\) must be a bool tensor.*done.bool\(\)"):
+        rb.extend(td)
+    assert len(rb) == 0
+
+
+@pytest.mark.parametrize("key", ["terminated", "truncated"])
+def test_transform_refuses_non_bool_terminated_or_truncated(key):
+    rb = ReplayBuffer(storage=LazyTensorStorage(10), transform=RewardSmoothing(tent()))
+    td = TensorDict({"next": {"reward": torch.tensor([4.0, 0, 4, 0])[:, None],
+                              key: torch.tensor([0.0, 0.5, 0.0, 0.0])[:, None]}}, batch_size=[4])
+    with pytest.raises(ValueError, match=rf"\('next', '{key}'\) must be a bool tensor"):
+        rb.extend(td)
+
+
+def test_bool_done_in_both_gives_the_hand_computed_episodes():
+    done = np.array([False, True, False, False])
+    # episodes [4, 0] and [4, 0]: 3, 1 each (the end of the data ends the second one)
+    np.testing.assert_allclose(tent()(np.array([4.0, 0, 4, 0]), done=done), [3, 1, 3, 1])
+    t = RewardSmoothing(tent())
+    rb = ReplayBuffer(storage=LazyTensorStorage(10), transform=t)
+    rb.extend(TensorDict({"next": {"reward": torch.tensor([4.0, 0, 4, 0])[:, None],
+                                   "done": torch.from_numpy(done)[:, None]}}, batch_size=[4]))
+    t.flush(rb)
+    np.testing.assert_allclose(rb[:]["next", "reward"].reshape(-1).numpy(), [3, 1, 3, 1])
