@@ -19,9 +19,14 @@ config groups ``algo=``, ``env=``, ``smooth=``, ``seed=``):
    RoboDesk's hand-written one, Hand's predictive sampling on its own simulator, with exploration
    noise ``script_noise``);
    ``data=<run dir>`` takes the newest complete episodes of that run's checkpointed replay
-   (:func:`~dreamsmooth.backends.common.replay_log.load_run`), with their raw rewards.
+   (:func:`~dreamsmooth.backends.common.replay_log.load_run`, read-only), with their raw rewards;
+   the run must have been trained on the study's ``env`` with the same ``env.options`` (its
+   checkpoint's identity or its ``config.yaml``), else the study stops before anything is trained
+   (:func:`check_source_env`).
    The last ``heldout`` episodes are held out. ``data_cache=<dir>`` keeps the random episodes
-   there, so that the runs of a sweep collect them once. ``export_demos=<file.pt>`` also writes
+   there, so that the runs of a sweep collect them once (read back with
+   ``torch.load(weights_only=True)``: a cache file holding anything but the episodes' TensorDicts
+   is refused, nothing in it runs). ``export_demos=<file.pt>`` also writes
    all ``episodes`` (raw rewards) as a demonstration file for the training loop
    (``algo.demos=<file.pt>``, :mod:`dreamsmooth.backends.common.demos`), e.g. Hand's planner
    episodes for MBPO's demonstration pre-training.
@@ -45,9 +50,9 @@ config groups ``algo=``, ``env=``, ``smooth=``, ``seed=``):
      ``|predicted - target| >`` half the median ``|target|`` of the event steps (the same in every
      row of a run: non-event steps belong to no source);
    - ``reward_mse`` (all steps) and ``event_mse`` (event steps) of ``predicted - target``, plus the
-     agent's own training loss of the reward head (``train_reward_loss``, the mean of its update
-     loss metrics of the reward model (:func:`is_reward_loss`), each over the last 10% of the
-     updates that logged it, in ``summary.json``).
+     agent's own training loss of the reward model (``train_reward_loss`` in ``summary.json``:
+     ``{"reward_loss": mean}``, the update metric every backend logs it under, :func:`is_reward_loss`,
+     averaged over the last 10% of the updates that logged it).
 
 Written into the run dir: ``rates.csv`` (columns algo, env, smooth, seed, source, events, rate,
 rate_within_k, false_positive_rate, then reward_mse, event_mse, data, updates), ``results.md``,
@@ -223,6 +228,8 @@ def cached_episodes(cache_dir, env, agent, obs_keys, smoother, cfg) -> list:
 
     import torch
 
+    from dreamsmooth.backends.common import safe_load
+
     n, policy = int(cfg.episodes), behaviour_policy(cfg)
     if cache_dir is None:
         return collected_episodes(env, agent, obs_keys, smoother, n, policy)
@@ -233,14 +240,58 @@ def cached_episodes(cache_dir, env, agent, obs_keys, smoother, cfg) -> list:
         source = ("scripted", float(cfg.script_noise)) + (() if version == 1 else ("version", version))
         ident = repr((source, ident))
     path = pathlib.Path(cache_dir) / f"{cfg.env.name}_{hashlib.sha256(ident.encode()).hexdigest()[:16]}.pt"
-    if path.exists():
-        return torch.load(path, weights_only=False)
+    if path.exists():  # read without running code: the cache may come from elsewhere
+        return safe_load.load(path, what="study cache")
     episodes = collected_episodes(env, agent, obs_keys, smoother, n, policy)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(f".tmp{id(episodes)}")
     torch.save(episodes, tmp)
     tmp.replace(path)  # atomic: parallel jobs of a sweep may write it at the same time
     return episodes
+
+
+def source_env(source_dir) -> tuple[str, dict, str]:
+    """``(env name, env options, where they were read)`` of the run in ``source_dir``: from the
+    identity its newest intact checkpoint records (``state["identity"]``), else from its
+    ``config.yaml`` (benchmarks/run.py writes it). Raises ``ConfigError`` when the run dir holds
+    no checkpoint or records neither."""
+    from omegaconf import OmegaConf
+
+    from dreamsmooth.backends.common import checkpoint
+
+    source_dir = pathlib.Path(source_dir)
+    if not checkpoint.exists(source_dir):
+        raise harness.ConfigError(f"data={source_dir}: no checkpoint there; data must be 'random', 'scripted' or a "
+                                  "run dir of benchmarks/run.py holding a checkpoint")
+    state = checkpoint.load(source_dir)
+    identity = state.get("identity") if isinstance(state, dict) else None
+    if isinstance(identity, dict) and identity.get("env.name") is not None:
+        return str(identity["env.name"]), dict(identity.get("env.options") or {}), "its checkpoint"
+    path = source_dir / "config.yaml"
+    if path.is_file():
+        saved = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+        env = saved.get("env") if isinstance(saved, dict) else None
+        if isinstance(env, dict) and env.get("name") is not None:
+            return str(env["name"]), dict(env.get("options") or {}), str(path)
+    raise harness.ConfigError(f"data={source_dir}: neither its checkpoint nor a config.yaml there records the env "
+                              "the run was trained on, so its episodes cannot be checked against env=; use a run "
+                              "dir of benchmarks/run.py")
+
+
+def check_source_env(cfg, source_dir) -> None:
+    """``data=<run dir>``: the run must have been trained on this study's env with the same env
+    options (:func:`source_env`), otherwise ``ConfigError`` naming both: its episodes would be
+    measured, and labelled, as another env's."""
+    from omegaconf import OmegaConf
+
+    name = str(cfg.env.name)
+    options = OmegaConf.to_container(cfg.env.options, resolve=True) if cfg.env.get("options") else {}
+    src_name, src_options, where = source_env(source_dir)
+    if (src_name, src_options) != (name, dict(options or {})):
+        raise harness.ConfigError(
+            f"data={source_dir}: that run was trained on env {src_name} with env.options {src_options} ({where}), "
+            f"this study runs env {name} with env.options {dict(options or {})}; pass the run's env and options "
+            "(env=... +env.options....), or another data=")
 
 
 def run_episodes(source_dir, n: int) -> list:
@@ -254,8 +305,8 @@ def run_episodes(source_dir, n: int) -> list:
 
     source_dir = pathlib.Path(source_dir)
     if not checkpoint.exists(source_dir):
-        raise ValueError(f"data={source_dir}: no checkpoint there; data must be 'random', 'scripted' or a run dir of "
-                         "benchmarks/run.py holding a checkpoint")
+        raise harness.ConfigError(f"data={source_dir}: no checkpoint there; data must be 'random', 'scripted' or a "
+                                  "run dir of benchmarks/run.py holding a checkpoint")
     capacity = int(checkpoint.load(source_dir)["capacity"])
     rb = ReplayBuffer(storage=LazyTensorStorage(capacity))
     load_run(source_dir, rb)
@@ -307,11 +358,12 @@ def check_actions(env, episodes: list) -> None:
 # ---------------------------------------------------------------------------- the study
 
 def is_reward_loss(key: str) -> bool:
-    """An update metric that is the reward model's training loss: a ``*loss*`` named after the
-    reward (DreamerV3 ``wm/reward_loss``, TD-MPC2 ``loss_reward``), or MBPO's ensemble losses
-    (``model/*loss``: reward and dynamics are one Gaussian, so the loss covers both)."""
-    k = key.lower()
-    return "loss" in k and ("reward" in k or k.startswith("model/"))
+    """An update metric that is the reward model's training loss: the one name every backend logs
+    it under (``reward_loss``, :data:`dreamsmooth.backends.common.metrics.REWARD_LOSS`; ``train/reward_loss``
+    in a run's metrics.csv)."""
+    from dreamsmooth.backends.common import metrics
+
+    return key in (metrics.REWARD_LOSS, metrics.TRAIN_REWARD_LOSS)
 
 
 
@@ -395,7 +447,8 @@ def study(cfg, run_dir) -> list[dict]:
     from dreamsmooth.backends.common.devices import resolve_device
     from dreamsmooth.backends.common.guards import UpdateGuard
     from dreamsmooth.backends.common.loop import make_env, seed_everything
-    from dreamsmooth.backends.common.replay import make_replay, replay_update, stored_transitions
+    from dreamsmooth.backends.common.agent import LoopClock
+    from dreamsmooth.backends.common.replay import TransitionTracker, make_replay, replay_update, stored_entries
     from dreamsmooth.envs import reward_sources
 
     run_dir = pathlib.Path(run_dir)
@@ -410,6 +463,8 @@ def study(cfg, run_dir) -> list[dict]:
     if cfg.algo.name not in registry.names():
         raise harness.ConfigError(f"algo.name: unknown backend {cfg.algo.name!r}; allowed values: "
                                   f"{', '.join(registry.names())}")
+    if str(cfg.data) not in ("random", "scripted"):
+        check_source_env(cfg, cfg.data)  # before anything is built or trained
     harness.apply_paper_smoothing(cfg)  # smooth=ema's alpha: auto -> the paper's value for this env
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     t0 = time.perf_counter()
@@ -448,12 +503,14 @@ def study(cfg, run_dir) -> list[dict]:
     if len(rb) < spec.length + 2:
         raise ValueError(f"episodes: the training episodes hold {len(rb)} entries, fewer than one window "
                          f"of {spec.length + 1}: raise episodes")
-    # an agent that keeps its own copy of the real data (MBPO fits its model on it) gets the whole
-    # training split at once, as the loop hands it demonstrations; otherwise it would only see the
-    # transitions of the batches it is given
-    observe = getattr(agent, "observe_demonstrations", None)
+    # the loop's agent hooks: a clock (no agent steps here, only updates) and every stored
+    # transition once (MBPO fits its model on them)
+    clock = LoopClock()
+    if getattr(agent, "bind_clock", None) is not None:
+        agent.bind_clock(clock)
+    observe = getattr(agent, "observe", None)
     if observe is not None:
-        observe(stored_transitions(rb, spec.obs_keys).to(device))
+        observe(TransitionTracker(spec.obs_keys)(stored_entries(rb)).to(device))
     guard = UpdateGuard(agent, run_dir)
     names = reward_sources(name) if not name.startswith(("py:", "gym:")) else None
     ident = {"algo": str(cfg.algo.name), "env": name, "smooth": smoother.name, "seed": seed}
@@ -466,6 +523,7 @@ def study(cfg, run_dir) -> list[dict]:
     logs, curve = [], []
     t1 = time.perf_counter()
     for i in range(int(cfg.updates)):  # the loop's update (TD-MPC: prioritized windows, priorities written back)
+        clock.set(0, i)
         logs.append(replay_update(rb, spec, guard, agent, device, i))
         if i + 1 in measure_at:
             with _rng_kept():  # the training run continues as if nothing had been measured
@@ -795,6 +853,9 @@ def _hydra_main():
     import hydra
     from hydra.core.hydra_config import HydraConfig
 
+    from dreamsmooth.backends.common import safe_load
+    from dreamsmooth.backends.common.checkpoint import CheckpointError
+
     @hydra.main(config_path="conf", config_name="reward_prediction", version_base="1.3")
     def main(cfg):
         try:
@@ -802,6 +863,9 @@ def _hydra_main():
         except harness.ConfigError as e:
             print(f"config error: {e}", file=sys.stderr)
             raise SystemExit(2) from None
+        except (safe_load.UnsafeFileError, CheckpointError) as e:  # a refused or damaged input file
+            print(f"error: {e}", file=sys.stderr)
+            raise SystemExit(1) from None
         for r in rows:
             print(f"{r['algo']} {r['env']} smooth={r['smooth']} seed={r['seed']} {r['source']}: events {r['events']} "
                   f"rate {_fmt(r['rate'])} within-k {_fmt(r['rate_within_k'])} fp {_fmt(r['false_positive_rate'])}")

@@ -21,17 +21,19 @@ import csv
 import importlib
 import importlib.util
 import json
+import logging
 import math
+import os
 import pathlib
 import difflib
-import random
 import shutil
 import sys
+import tempfile
 import time
+import urllib.parse
 from collections.abc import Callable
 
 import hydra
-import numpy as np
 import torch
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
@@ -95,7 +97,7 @@ def isolate_config_store() -> None:
     imported (and launchers restore that state per job); call this before composing in-process
     again (tests, notebooks)."""
     repo = ConfigStore.instance().repo
-    for key in ("algo", "smooth", *RUN_KEYS, *LOOP_KEYS, "threads", "progress", "plot"):
+    for key in ("algo", "smooth", *RUN_KEYS, *LOOP_KEYS, "threads", "progress", "plot", "resume"):
         repo.pop(key, None)
     env = repo.get("env")
     if isinstance(env, dict):
@@ -106,8 +108,86 @@ def isolate_config_store() -> None:
 
 register_env_configs()
 isolate_config_store()
-# conf/config.yaml's hydra.run.dir: runs/<algo>/<env>/<overrides or "default">
-OmegaConf.register_new_resolver("ds_run_name", lambda overrides: overrides or "default", replace=True)
+
+
+# ---------------------------------------------------------------------------- run directory names
+
+def path_part(value: str) -> str:
+    """``value`` as one safe path component: every character outside ``[A-Za-z0-9._+@-]`` is
+    %-escaped (``/`` -> ``%2F``, ``=`` -> ``%3D``, ``,`` -> ``%2C``), and a result of ``.``/``..``/empty
+    is escaped too, so that no config value can make a run dir name leave its parent."""
+    text = urllib.parse.quote(str(value), safe="+@-._")
+    return text if text.strip(".") else text.replace(".", "%2E") or "%00"
+
+
+def run_name(override_dirname: str) -> str:
+    """A run dir name from Hydra's ``override_dirname`` (``key=value,key=value``, conf/config.yaml
+    sets which keys count): ``key-value_key-value``, each key and value through :func:`path_part`
+    (so without ``/``, ``=``, ``,``: it can be passed back as ``hydra.run.dir=`` unquoted);
+    ``default`` when no key is overridden."""
+    if not override_dirname:
+        return "default"
+    pairs = []
+    for item in _split_overrides(override_dirname):
+        key, sep, value = item.partition("=")
+        pairs.append(f"{path_part(key)}-{path_part(value)}" if sep else path_part(key))
+    return "_".join(pairs)
+
+
+def _split_overrides(text: str) -> list[str]:
+    """``a=1,b=[2,3]`` -> ``["a=1", "b=[2,3]"]``: Hydra's override_dirname items (a comma inside
+    brackets, braces or quotes belongs to the value)."""
+    items, depth, quote, current = [], 0, None, ""
+    for ch in text:
+        if quote:
+            quote = None if ch == quote else quote
+        elif ch in "'\"":
+            quote = ch
+        elif ch in "[{(":
+            depth += 1
+        elif ch in "]})":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            items.append(current)
+            current = ""
+            continue
+        current += ch
+    return [*items, current] if current else items
+
+
+def run_dir_path(root: str, algo: str, env: str, override_dirname: str) -> str:
+    """conf/config.yaml's ``hydra.run.dir``: ``<root>/<algo>/<env>/<run_name>``, each part a safe
+    path component. A run dir of the earlier naming (``<root>/<algo>/<env>/<override_dirname>``,
+    e.g. ``seed=1,smooth=none``) that holds a run is used instead, so that its command still
+    resumes it."""
+    parts = [path_part(algo), path_part(env)]
+    legacy_name = override_dirname or "default"
+    legacy = pathlib.Path(root, str(algo), str(env), legacy_name)
+    if (all("/" not in str(p) and str(p).strip(".") for p in (algo, env, legacy_name))
+            and (legacy / "config.yaml").is_file()):
+        return str(legacy)
+    return str(pathlib.Path(root, *parts, run_name(override_dirname)))
+
+
+def sweep_subdir(sweep_dir: str, algo: str, env: str, override_dirname: str) -> str:
+    """conf/config.yaml's ``hydra.sweep.subdir``: :func:`run_dir_path` inside ``sweep_dir``, relative to it."""
+    return str(pathlib.Path(run_dir_path(sweep_dir, algo, env, override_dirname)).relative_to(sweep_dir))
+
+
+OmegaConf.register_new_resolver("ds_run_dir", run_dir_path, replace=True)
+OmegaConf.register_new_resolver("ds_sweep_subdir", sweep_subdir, replace=True)
+OmegaConf.register_new_resolver("ds_path_part", path_part, replace=True)
+# benchmarks/conf/reward_prediction.yaml's name: the override_dirname as it was, made one safe component
+OmegaConf.register_new_resolver("ds_run_name", lambda overrides: legacy_run_name(overrides), replace=True)
+
+
+def legacy_run_name(override_dirname: str) -> str:
+    """The override_dirname itself (``seed=1,smooth=none``) with ``/`` and ``\\`` escaped and a
+    name of only dots escaped: one path component; ``default`` when empty."""
+    if not override_dirname:
+        return "default"
+    name = override_dirname.replace("%", "%25").replace("/", "%2F").replace("\\", "%5C")
+    return name if name.strip(".") else name.replace(".", "%2E")
 
 
 # ---------------------------------------------------------------------------- validation
@@ -271,6 +351,8 @@ def validate(cfg: DictConfig, build_env: bool = True) -> Callable:
             raise ConfigError(f"checkpoint_minutes: must be a number > 0, got {value!r}")
     if "video" in cfg and str(cfg.get("video")).lower() not in ("auto", "true", "false"):
         raise ConfigError(f"video: expected auto, true or false, got {cfg.get('video')!r}")
+    if str(cfg.get("resume", "auto")) not in RESUME_MODES:
+        raise ConfigError(f"resume: expected one of {_allowed(RESUME_MODES)}, got {cfg.get('resume')!r}")
     try:
         loggers = _parse_backends(cfg.logger)
     except ValueError as e:
@@ -299,17 +381,100 @@ def validate(cfg: DictConfig, build_env: bool = True) -> Callable:
 
 # ---------------------------------------------------------------------------- run directory
 
-def prepare_run_dir(cfg: DictConfig, run_dir: pathlib.Path) -> bool:
-    """Write ``run_dir/config.yaml``; return True when ``run_dir`` already holds this run.
+#: ``resume`` values (conf/config.yaml)
+RESUME_MODES = ("auto", "restart")
+#: what ``resume=restart`` leaves in place: Hydra's files of the current start, the lock, the archive
+KEEP_ON_RESTART = (".hydra", ".lock", "archive", "run.log")
 
-    A run dir that holds a run with a different algo/env/smooth/seed is refused (the error
-    names the differing keys), so that resuming never mixes two configurations.
+
+def write_atomic(path: pathlib.Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file (fsynced, then renamed over ``path``):
+    a crash leaves the old file or the new one, never half of one."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    try:
+        fd = os.open(path.parent, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _has_rows(path: pathlib.Path) -> bool:
+    """Whether a metrics.csv holds anything besides its header line."""
+    try:
+        with open(path, "rb") as f:
+            f.readline()
+            return bool(f.read(1 << 16).strip())
+    except OSError:
+        return False
+
+
+def _restart_advice(run_dir: pathlib.Path) -> str:
+    return (f"pass a new run dir (hydra.run.dir=<dir>), or resume=restart to move {run_dir}'s files into "
+            f"{run_dir}/archive/<time>/ and start a new run there (nothing is deleted)")
+
+
+def archive_run(run_dir: pathlib.Path, keep=KEEP_ON_RESTART) -> pathlib.Path | None:
+    """``resume=restart``: move everything in ``run_dir`` except ``keep`` into
+    ``run_dir/archive/<YYYYmmdd-HHMMSS>/`` (renames, nothing copied or deleted); returns that
+    folder, or ``None`` when there was nothing to move."""
+    entries = sorted(p for p in run_dir.iterdir() if p.name not in keep) if run_dir.is_dir() else []
+    if not entries:
+        return None
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    target = run_dir / "archive" / stamp
+    n = 1
+    while target.exists():
+        target, n = run_dir / "archive" / f"{stamp}-{n}", n + 1
+    target.mkdir(parents=True)
+    for p in entries:
+        os.replace(p, target / p.name)
+    return target
+
+
+def prepare_run_dir(cfg: DictConfig, run_dir: pathlib.Path) -> bool:
+    """Check that ``run_dir`` can hold this run, then write ``run_dir/config.yaml`` (atomically);
+    return True when ``run_dir`` already holds this run (its config.yaml exists).
+
+    Refused with a :class:`ConfigError` that names the key or file and a way out that loses
+    nothing: a run dir whose config.yaml records another run (the differing algo/env/smooth/
+    seed/replay keys, :data:`IDENTITY_KEYS`), a checkpoint beside a missing, empty or unreadable
+    config.yaml (nothing tells which run it is), metrics (``metrics.csv`` rows) without a
+    checkpoint (an earlier run's, which a new run would overwrite), and a budget ``steps`` below the
+    agent step the run's checkpoint reached.
     """
+    from dreamsmooth.backends.common import checkpoint
+
     run_dir.mkdir(parents=True, exist_ok=True)
     path = run_dir / "config.yaml"
-    resumed = path.exists()
-    if resumed:
-        old = OmegaConf.load(path)
+    has_checkpoint = bool(checkpoint.generations(run_dir))
+    old = None
+    if path.exists():
+        try:
+            old = OmegaConf.load(path) if path.read_text().strip() else None
+        except Exception as e:  # noqa: BLE001 - a damaged yaml: refused below when a checkpoint needs it
+            if has_checkpoint:
+                raise ConfigError(f"{path} cannot be read ({type(e).__name__}: {e}), so nothing tells which run "
+                                  f"the checkpoint in {run_dir} belongs to: restore it from a backup (Hydra keeps "
+                                  f"a copy in {run_dir}/.hydra/config.yaml), or {_restart_advice(run_dir)}") from None
+        if old is not None and not isinstance(old, DictConfig):
+            old = None
+    resumed = old is not None
+    if has_checkpoint and old is None:
+        raise ConfigError(f"{path} is missing or empty beside the checkpoint in {run_dir}, so nothing tells which run "
+                          f"that checkpoint belongs to (resuming it under this config could mix two runs): restore "
+                          f"{path} from a backup (Hydra keeps a copy of the composed config in "
+                          f"{run_dir}/.hydra/config.yaml), or {_restart_advice(run_dir)}")
+    if old is not None:
         # a subtree the old run did not record (``replay`` before it existed) is not compared
         keys = [key for key in IDENTITY_KEYS if key in old]
         new_flat = {k: v for key in keys if key in cfg for k, v in _flat(cfg[key], f"{key}.").items()}
@@ -317,10 +482,19 @@ def prepare_run_dir(cfg: DictConfig, run_dir: pathlib.Path) -> bool:
         diff = sorted(k for k in set(new_flat) | set(old_flat) if new_flat.get(k) != old_flat.get(k))
         if diff:
             details = "; ".join(f"{k}: {old_flat.get(k)!r} -> {new_flat.get(k)!r}" for k in diff)
+            back = " ".join(f"{k}={old_flat[k]}" for k in diff if k in old_flat and not isinstance(old_flat[k], dict))
             raise ConfigError(
-                f"{run_dir} holds a different run ({details}); choose another hydra.run.dir"
-            )
-    path.write_text(OmegaConf.to_yaml(cfg, resolve=True))
+                f"{run_dir} holds a different run ({details}); to resume it run with its settings"
+                + (f" ({back})" if back else "") + f", or {_restart_advice(run_dir)}")
+    if not has_checkpoint and _has_rows(run_dir / "metrics.csv"):
+        raise ConfigError(f"{run_dir} holds metrics from an earlier run ({run_dir / 'metrics.csv'}) but no checkpoint "
+                          f"to resume it from, and a new run would overwrite them: {_restart_advice(run_dir)}")
+    reached = checkpoint.saved_step(run_dir) if has_checkpoint else None
+    if reached is not None and int(cfg.steps) < int(reached):
+        raise ConfigError(f"steps: {run_dir} holds a run that reached agent step {reached}, beyond steps={cfg.steps}: "
+                          f"pass steps>={reached} to resume it (at steps={reached} a finished run only writes its "
+                          f"results again), or {_restart_advice(run_dir)}")
+    write_atomic(path, OmegaConf.to_yaml(cfg, resolve=True))
     return resumed
 
 
@@ -408,24 +582,32 @@ def _plot_module():
     return module
 
 
-def seed_everything(seed: int) -> None:
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
+def start_line(cfg: DictConfig, run_dir: pathlib.Path, resume_step: int | None) -> str:
+    """The one line a run prints when it starts: what it trains, where, and whether it resumes."""
+    params = ", ".join(f"{k}={v}" for k, v in cfg.smooth.items() if k != "kernel")
+    smooth = f"{cfg.smooth.kernel}({params})" if params else str(cfg.smooth.kernel)
+    state = "new run" if resume_step is None else f"resuming from agent step {resume_step} of {cfg.steps}"
+    return (f"dreamsmooth: algo={cfg.algo.name} env={cfg.env.name} smooth={smooth} seed={cfg.seed} "
+            f"device={cfg.device} run dir: {run_dir} ({state})")
 
 
 def run(cfg: DictConfig, run_dir: str | pathlib.Path) -> dict[str, float]:
     """Validate ``cfg``, then train (or resume) the run in ``run_dir``; returns train()'s metrics."""
     from dreamsmooth.backends.common import checkpoint, progress
 
+    from dreamsmooth.backends.common.run_lock import RunLock
+
     run_dir = pathlib.Path(run_dir)
     train = validate(cfg)
-    prepare_run_dir(cfg, run_dir)
+    with RunLock(run_dir):  # no other process is using the run dir while it is checked or archived
+        if str(cfg.get("resume", "auto")) == "restart":
+            archived = archive_run(run_dir)
+            if archived is not None:
+                print(f"resume=restart: the earlier run's files are in {archived}", flush=True)
+        prepare_run_dir(cfg, run_dir)
     resumed = checkpoint.exists(run_dir)
     start = (checkpoint.saved_step(run_dir) or 0) if resumed else 0
-    seed_everything(int(cfg.seed))
-    if cfg.get("threads"):
-        torch.set_num_threads(int(cfg.threads))
+    print(start_line(cfg, run_dir, start if resumed else None), flush=True)
     bar = ProgressBar(int(cfg.steps), start, enabled=bool(cfg.get("progress", True)))
     previous = progress.set_reporter(bar)
     started, status = time.time(), "failed"
@@ -470,18 +652,103 @@ def remove_stub_run_dir(run_dir: str | pathlib.Path, stop_at: str | pathlib.Path
     return True
 
 
-@hydra.main(config_path="conf", config_name="config", version_base="1.3")
-def main(cfg: DictConfig) -> dict[str, float]:
-    run_dir = HydraConfig.get().runtime.output_dir
+#: what Hydra writes into ``.hydra/`` when a job starts
+HYDRA_FILES = ("config.yaml", "hydra.yaml", "overrides.yaml")
+#: environment variable naming the file where the jobs of a sweep record their outcome (:func:`cli`)
+SWEEP_RECORD_ENV = "DREAMSMOOTH_SWEEP_RECORD"
+log = logging.getLogger("benchmarks.run")
+
+
+def is_hydra_stub(run_dir: str | pathlib.Path, job_log: str) -> bool:
+    """Whether ``run_dir`` holds nothing but what Hydra wrote as this job started: ``.hydra/``
+    with its own files and an empty ``job_log``. Checked when the job starts, so that a config
+    error removes only a directory this start created, never a folder that held anything before."""
     try:
-        return run(cfg, run_dir)
-    except ConfigError as e:
-        remove_stub_run_dir(run_dir)
-        print(f"config error: {e}", file=sys.stderr)
+        entries = list(pathlib.Path(run_dir).iterdir())
+        for p in entries:
+            if p.name == ".hydra" and p.is_dir():
+                if any(q.name not in HYDRA_FILES for q in p.iterdir()):
+                    return False
+            elif not (p.name == job_log and p.is_file() and p.stat().st_size == 0):
+                return False
+    except OSError:
+        return False
+    return True
+
+
+def record_job(run_dir, status: str, error: str = "") -> None:
+    """Append this sweep job's outcome to the sweep's record (:func:`cli`), if there is one."""
+    path = os.environ.get(SWEEP_RECORD_ENV)
+    if not path:
+        return
+    hc = HydraConfig.get()
+    line = json.dumps({"num": hc.job.num, "overrides": list(hc.overrides.task), "dir": str(run_dir),
+                       "log": str(pathlib.Path(run_dir) / f"{hc.job.name}.log"), "status": status, "error": error})
+    try:
+        with open(path, "a") as f:
+            f.write(line + "\n")
+    except OSError:  # a job on another host (SLURM): its outcome is in its own log
+        pass
+
+
+@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+def main(cfg: DictConfig) -> dict[str, float] | None:
+    from hydra.types import RunMode
+
+    from dreamsmooth.backends.common.run_identity import RunIdentityError
+    from dreamsmooth.backends.common.run_lock import RunDirLocked
+
+    hc = HydraConfig.get()
+    run_dir = hc.runtime.output_dir
+    stub = is_hydra_stub(run_dir, f"{hc.job.name}.log")  # before this job writes anything
+    sweep = hc.mode == RunMode.MULTIRUN
+    try:
+        final = run(cfg, run_dir)
+    except (ConfigError, RunIdentityError, RunDirLocked) as e:
+        message = f"config error: {e}"
+        if sweep:  # this job fails alone; a SystemExit would stop the launcher's other jobs too
+            log.error(message)
+            record_job(run_dir, "failed", message)
+            return None
+        if stub:
+            remove_stub_run_dir(run_dir)
+        print(message, file=sys.stderr)
         raise SystemExit(2) from None
     except KeyboardInterrupt as e:  # the loop checkpoints on SIGINT/SIGTERM and says so
         print(f"\ninterrupted: {e}" if str(e) else "\ninterrupted", file=sys.stderr)
         raise SystemExit(130) from None
+    except Exception as e:
+        if sweep:
+            record_job(run_dir, "failed", f"{type(e).__name__}: {e}")
+        raise
+    if sweep:
+        record_job(run_dir, "finished")
+    return final
+
+
+def sweep_summary(record: str | pathlib.Path) -> list[dict]:
+    """Print the outcome of a sweep's jobs from its record (one JSON line per job) to stderr;
+    returns the failed jobs."""
+    jobs = []
+    try:
+        lines = pathlib.Path(record).read_text().splitlines()
+    except OSError:
+        lines = []
+    for line in lines:
+        try:
+            jobs.append(json.loads(line))
+        except ValueError:
+            continue
+    jobs.sort(key=lambda j: j.get("num", 0))
+    failed = [j for j in jobs if j.get("status") != "finished"]
+    if not jobs:
+        return failed
+    print(f"sweep: {len(jobs) - len(failed)} of {len(jobs)} jobs finished" + (f", {len(failed)} failed:" if failed else ""),
+          file=sys.stderr)
+    for j in failed:
+        print(f"  job #{j.get('num')} ({' '.join(j.get('overrides', []))}) failed: {j.get('error')} "
+              f"[its log: {j.get('log')}]", file=sys.stderr)
+    return failed
 
 
 # ---------------------------------------------------------------------------- command line
@@ -561,7 +828,20 @@ def cli(argv: list[str]) -> None:
         if line is not None:
             print(line, file=sys.stderr)
             raise SystemExit(2)
-    main()
+    if not any(a in ("-m", "--multirun") for a in argv) or "--help" in argv or "-h" in argv:
+        main()
+        return
+    # a sweep: each job records its outcome; a job's config error fails that job alone
+    fd, record = tempfile.mkstemp(prefix="dreamsmooth-sweep-", suffix=".jsonl")
+    os.close(fd)
+    os.environ[SWEEP_RECORD_ENV] = record
+    try:
+        main()
+    finally:
+        failed = sweep_summary(record)
+        os.unlink(record)
+    if failed:
+        raise SystemExit(f"sweep: job(s) {', '.join('#' + str(j.get('num')) for j in failed)} failed (see above)")
 
 
 if __name__ == "__main__":

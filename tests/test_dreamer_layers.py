@@ -173,7 +173,7 @@ def test_bfloat16_autocast_matches_float32_and_keeps_float32_state(arch):
     m32, s32 = a32.train_world_model(batch)
     torch.manual_seed(1)
     m16, s16 = a16.train_world_model(batch)
-    for key in ("wm/image_loss", "wm/vector_loss", "wm/reward_loss", "wm/dyn_loss"):
+    for key in ("wm/image_loss", "wm/vector_loss", "reward_loss", "wm/dyn_loss"):
         assert m16[key] == pytest.approx(m32[key], rel=0.05), key
     assert s16["deter"].dtype == torch.float32 and s16["stoch"].dtype == torch.float32
     # parameters and optimiser stay float32 and the update moved them
@@ -267,7 +267,7 @@ def test_compiled_update_equals_the_eager_update():
             results.append(metrics)
     finally:
         inductor_config.fallback_random = old
-    for key in ("wm/loss", "wm/reward_loss", "actor/loss", "critic/loss"):
+    for key in ("model_loss", "reward_loss", "actor_loss", "critic_loss"):
         assert results[1][key] == pytest.approx(results[0][key], rel=1e-3, abs=1e-5), key
 
 

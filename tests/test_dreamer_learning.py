@@ -54,7 +54,7 @@ def test_tiny_world_model_fits_a_fixed_dataset():
             first = metrics if first is None else {k: first[k] + metrics[k] for k in first}
         if i >= 245:
             last = metrics if last is None else {k: last[k] + metrics[k] for k in last}
-    assert first["wm/reward_loss"] / last["wm/reward_loss"] > 2.0, (first["wm/reward_loss"], last["wm/reward_loss"])
+    assert first["reward_loss"] / last["reward_loss"] > 2.0, (first["reward_loss"], last["reward_loss"])
     assert first["wm/vector_loss"] / last["wm/vector_loss"] > 5.0, (first["wm/vector_loss"], last["wm/vector_loss"])
 
 

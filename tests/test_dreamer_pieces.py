@@ -139,7 +139,7 @@ def test_world_model_loss_weights_dyn_and_rep():
     total, metrics, _ = agent.wm.loss(batch)
     expected = (
         0.5 * metrics["wm/dyn_loss"] + 0.1 * metrics["wm/rep_loss"] + metrics["wm/vector_loss"]
-        + metrics["wm/reward_loss"] + metrics["wm/cont_loss"]
+        + metrics["reward_loss"] + metrics["wm/cont_loss"]
     )
     assert float(total.detach()) == pytest.approx(expected, rel=1e-5)
 

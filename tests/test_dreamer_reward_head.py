@@ -137,7 +137,7 @@ def test_world_model_reward_loss_at_init(loss):
     _, metrics, _ = wm.loss(batch)
     s = [0.0, math.log(2.0), -math.log(4.0), math.log(301.0), math.log(1.5), 0.0]  # symlog of the rewards
     expected = {"l1": sum(abs(v) for v in s) / 6, "l2": sum(v * v for v in s) / 6, "twohot": math.log(255.0)}[loss]
-    assert abs(metrics["wm/reward_loss"] - expected) < 1e-5
+    assert abs(metrics["reward_loss"] - expected) < 1e-5
     with torch.no_grad():
         pred = wm.reward(torch.randn(B, T, 32))
     assert pred.shape == (B, T) and float(pred.abs().max()) < 1e-6

@@ -9,10 +9,11 @@ from tensordict import TensorDict
 
 from dreamsmooth import RewardSmoother
 from dreamsmooth.backends.common import loop
+from dreamsmooth.backends.common.agent import LoopClock
 from dreamsmooth.backends.common.replay import make_replay
 from dreamsmooth.backends.common.replay_log import load_run
 from dreamsmooth.backends.mbpo import build_agent, presets
-from dreamsmooth.backends.mbpo.buffers import SeenSteps, TransitionBuffer, model_buffer_capacity, rollout_length
+from dreamsmooth.backends.mbpo.buffers import TransitionBuffer, model_buffer_capacity, rollout_length
 from dreamsmooth.backends.mbpo.ensemble import GaussianEnsemble
 
 torch.set_num_threads(1)
@@ -117,14 +118,17 @@ def test_rollout_length_schedule_at_hand_computed_epochs():
     # the model buffer keeps model_retain_epochs epochs of rollouts (jannerm's pool size)
     assert model_buffer_capacity(100_000, 1, 1000, 250, 1) == 400_000
     assert model_buffer_capacity(400, 3, 1000, 250, 2) == 9600
-    # the agent's clock: learning_starts + updates / update_ratio; epochs after learning starts
+    # epochs on the loop's clock: agent steps after learning starts, epoch_length each
     agent = agent_for(cfg_for(learning_starts=100, update_ratio=0.5, epoch_length=10, rollout_schedule=[2, 6, 1, 5]))
-    agent.counters["updates"] = 50  # 100 agent steps after learning started
-    assert agent.clock == 200.0 and agent.epoch == 10
-    agent.counters["updates"] = 9  # 18 steps: epoch 1
-    assert agent.epoch == 1 and rollout_length(agent.p["rollout_schedule"], agent.epoch) == 1
-    agent.counters["updates"] = 20  # epoch 4: 1 + (4 - 2) / 4 * 4 = 3
-    assert rollout_length(agent.p["rollout_schedule"], agent.epoch) == 3
+    clock = LoopClock(agent_steps=200)  # 100 agent steps after learning started
+    agent.bind_clock(clock)
+    assert agent.epoch == 10
+    clock.set(118, 9)  # 18 steps: epoch 1
+    assert agent.epoch == 1 and rollout_length(agent.p.rollout_schedule, agent.epoch) == 1
+    clock.set(140, 20)  # epoch 4: 1 + (4 - 2) / 4 * 4 = 3
+    assert rollout_length(agent.p.rollout_schedule, agent.epoch) == 3
+    clock.set(50, 0)  # the random steps: epoch 0
+    assert agent.epoch == 0
 
 
 def test_transition_buffer_is_circular_and_resizes_keeping_the_newest():
@@ -138,9 +142,6 @@ def test_transition_buffer_is_circular_and_resizes_keeping_the_newest():
     other = TransitionBuffer(1, 1, 1, "cpu")
     other.load_state_dict(buf.state_dict())
     assert other.all()["reward"].reshape(-1).tolist() == [4, 5, 6] and other.capacity == 3
-    seen = SeenSteps("cpu")
-    assert seen.new(torch.tensor([0, 0, 1, 0]), torch.tensor([3, 3, 3, 4])).tolist() == [True, False, True, True]
-    assert seen.new(torch.tensor([1, 1]), torch.tensor([3, 2000])).tolist() == [False, True]
 
 
 # ---------------------------------------------------------------------------- smoothed real data, unsmoothed model data
@@ -163,9 +164,16 @@ def test_the_model_buffer_holds_model_predictions_and_the_model_learns_the_smoot
     torch.manual_seed(0)
     agent = agent_for(cfg_for(deterministic_rollouts=True, model_train_every=10, update_ratio=1.0,
                               rollout_schedule=[0, 1, 1, 3], epoch_length=5))
+    clock = LoopClock()
+    agent.bind_clock(clock)
     batches = [_batch(16, 16 * i) for i in range(30)]
-    rows = [agent.update(b) for b in batches]
-    assert agent.counters["model_trainings"] == 4 and any("model/holdout_loss" in r for r in rows)
+    rows = []
+    for i, b in enumerate(batches):  # as the loop runs it: one agent step and one update each, data observed first
+        clock.set(100 + i, i)
+        agent.observe(b.reshape(-1))
+        rows.append(agent.update(b))
+    # fits at the first update and every 10 agent steps after: steps 100, 110, 120
+    assert agent.counters["model_trainings"] == 3 and any("model/holdout_loss" in r for r in rows)
     assert any("sac/entropy" in r for r in rows) and all("model_buffer_size" in r for r in rows)
     # the real copy: every transition once, with the smoothed reward (never reward_raw)
     handed = torch.cat([b.reshape(-1).get(("next", "reward")) for b in batches]).reshape(-1)
@@ -216,6 +224,96 @@ def test_the_loop_trains_the_model_on_the_replays_smoothed_rewards(tmp_path):
     assert float((real["reward"].reshape(-1) - raw[idx]).abs().max()) > 1e-3  # smoothing changed them
 
 
+def replay_transitions(rb):
+    """Every stored step of ``rb`` as (obs, action, smoothed reward, next obs), storage order: the
+    reference for the agent's real buffer, built by looking up each step's predecessor by its
+    (stream, stream step) ids (not through the loop's tracker)."""
+    data = rb.storage.get(torch.arange(len(rb)))
+    sid, step = data.get("stream_id").reshape(-1), data.get("stream_step").reshape(-1)
+    by_id = {(int(a), int(b)): i for i, (a, b) in enumerate(zip(sid, step))}
+    rows = [i for i in range(len(data)) if not bool(data[i].get("reset_entry"))]
+    prev = [by_id[(int(sid[i]), int(step[i]) - 1)] for i in rows]
+    nxt = data.get(("next", "observation"))
+    return {"observation": nxt[prev], "action": data.get("action")[rows].reshape(len(rows), -1),
+            "reward": data.get(("next", "reward"))[rows].reshape(-1, 1), "next_observation": nxt[rows]}
+
+
+def assert_real_buffer_is_the_replay(agent, rb):
+    want = replay_transitions(rb)
+    got = agent.real.all()
+    assert len(agent.real) == want["reward"].shape[0]
+    for k, v in want.items():  # the same transitions in the same (write) order: each once
+        torch.testing.assert_close(got[k], v.float(), rtol=0, atol=0)
+    keys = torch.cat([got["observation"], got["action"]], -1)
+    assert torch.unique(keys, dim=0).shape[0] == keys.shape[0]  # no transition twice
+
+
+def stored_replay(agent, run_dir, smooth):
+    from dreamsmooth.backends.common import checkpoint
+
+    rb, transform = make_replay(agent.spec, checkpoint.load(run_dir)["capacity"], RewardSmoother(**smooth),
+                                agent.spec.num_envs)
+    state, _ = load_run(run_dir, rb)
+    transform.load_state_dict(state["transform"])
+    return rb, transform, state
+
+
+@pytest.mark.parametrize("num_envs", [1, 2])
+def test_the_models_training_set_is_every_written_transition_once(tmp_path, num_envs):
+    """After N written steps the model trains on exactly those N transitions, each once, with the
+    smoothed rewards the replay stored (batches sample only some of them: the gap this closes)."""
+    seen = {}
+
+    def spy_build(cfg, env, device):
+        seen["agent"] = build_agent(cfg, env, device)
+        return seen["agent"]
+
+    gauss = {"kernel": "gaussian", "sigma": 2.0}
+    # few, small batches: most steps are never sampled, yet every one is in the training set
+    cfg = cfg_for(env_options={"reward": "dense"}, smooth=gauss, steps=240, batch_size=4, update_ratio=0.1,
+                  num_envs=num_envs)
+    loop.train(cfg, tmp_path, spy_build)
+    agent = seen["agent"]
+    rb, transform, state = stored_replay(agent, tmp_path, gauss)
+    assert len(agent.real) + transform.pending_steps == 240  # the rest wait in the smoothing transform
+    assert_real_buffer_is_the_replay(agent, rb)
+    x, _ = agent.model_dataset()
+    assert x.shape[0] == len(agent.real)
+
+
+def test_the_models_training_set_after_sigkill_and_resume(tmp_path):
+    """A real run killed with SIGKILL after a checkpoint, then resumed: the agent's training set is
+    rebuilt from the restored replay plus what the resume flushed and collected, every step once."""
+    import signal
+
+    from test_backends import _start, _wait_for_checkpoint
+
+    gauss = {"kernel": "gaussian", "sigma": 2.0}
+    cfg = cfg_for(env_options={"reward": "dense"}, smooth=gauss, steps=600, eval_every=0)
+    cmd, env, proc = _start(tmp_path, cfg)
+    run_dir = tmp_path / "run"
+    try:
+        killed = _wait_for_checkpoint(proc, run_dir, 200)
+        assert killed is not None, "the run did not reach its checkpoint in time"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    seen = {}
+
+    def spy_build(cfg, env, device):
+        seen["agent"] = build_agent(cfg, env, device)
+        return seen["agent"]
+
+    loop.train(cfg, run_dir, spy_build)
+    agent = seen["agent"]
+    rb, transform, state = stored_replay(agent, run_dir, gauss)
+    assert state["step"] == 600 and killed < 600
+    assert len(agent.real) + transform.pending_steps == 600
+    assert_real_buffer_is_the_replay(agent, rb)
+
+
 # ---------------------------------------------------------------------------- refusals, presets, checkpoints
 def test_a_pixel_env_is_refused_with_the_observation_keys_it_needs(tmp_path):
     cfg = cfg_for(env="spike-pixel")
@@ -232,14 +330,14 @@ def test_a_pixel_env_is_refused_with_the_observation_keys_it_needs(tmp_path):
 
 def test_presets_follow_table_3():
     hand = presets.resolve(OmegaConf.create({"preset": "paper"}), "hand")
-    assert (hand["sac_hidden"], hand["model_hidden"]) == (512, 400)
-    assert presets.resolve(OmegaConf.create({"preset": "paper"}), "robodesk-proprio")["sac_hidden"] == 512
+    assert (hand.sac_hidden, hand.model_hidden) == (512, 400)
+    assert presets.resolve(OmegaConf.create({"preset": "paper"}), "robodesk-proprio").sac_hidden == 512
     dmc = presets.resolve(OmegaConf.create({"preset": "paper"}), "dmc-walker-walk")
-    assert (dmc["sac_hidden"], dmc["model_hidden"]) == (256, 200)
+    assert (dmc.sac_hidden, dmc.model_hidden) == (256, 200)
     for k, v in dict(ensemble_size=7, num_elites=5, model_layers=4, model_train_every=250, rollout_batch_size=100_000,
                      rollout_schedule=[20, 150, 1, 1], model_retain_epochs=1, real_ratio=0.05, lr=3e-4,
                      batch_size=256, gamma=0.99, tau=5e-3, update_ratio=20.0, learning_starts=5000).items():
-        assert hand[k] == v, k
+        assert getattr(hand, k) == v, k
     with pytest.raises(KeyError, match="algo.nope"):
         presets.resolve(OmegaConf.create({"preset": "tiny", "nope": 1}))
     with pytest.raises(ValueError, match="rollout_schedule"):
@@ -250,7 +348,11 @@ def test_state_dict_round_trip():
     torch.manual_seed(0)
     cfg = cfg_for(model_train_every=10, update_ratio=1.0)
     agent = agent_for(cfg)
+    clock = LoopClock()
+    agent.bind_clock(clock)
     for i in range(12):
+        clock.set(100 + i, i)
+        agent.observe(_batch(16, 16 * i).reshape(-1))
         agent.update(_batch(16, 16 * i))
     state = agent.state_dict()
     torch.manual_seed(123)
@@ -261,8 +363,9 @@ def test_state_dict_round_trip():
     obs = TensorDict({"observation": ep.get("observation"), "is_init": ep.get("is_init")}, [20])
     torch.testing.assert_close(other.act(obs, None, False)[0], agent.act(obs, None, False)[0])
     assert other.counters == agent.counters and len(other.model_data) == len(agent.model_data)
-    torch.testing.assert_close(other.real.all()["reward"], agent.real.all()["reward"])
-    assert other.store_real(_batch(16, 0)) == 0  # the copied steps are remembered
+    assert agent.counters["model_trainings"] == 2
+    # the real data is not in the checkpoint: on resume the loop hands the agent its replay again
+    assert "real" not in state and len(other.real) == 0
 
 
 # ---------------------------------------------------------------------------- demonstrations
@@ -333,10 +436,10 @@ def test_demonstrations_from_a_tdmpc2_run_are_its_best_episodes_resmoothed_and_p
     agent = seen["agent"]
     assert agent.spec.learning_starts == 0 and agent.spec.pretrain_updates == 40
     # 40 pre-training updates and none for the chunk's 10 steps (the burst owes nothing for them)
-    assert out["updates"] == 40 and agent.counters["updates"] == 40
-    # model fits on the agent's clock (updates / 0.5 steps): at update 1 (clock 2 >= 0), then when the
-    # clock reaches 20, 40, 60, 80 -> updates 1, 10, 20, 30, 40
-    assert agent.counters["model_trainings"] == 5
+    assert out["updates"] == 40
+    # model fits during the burst (agent steps stand still at 10): at the first update, then every
+    # model_train_every * update_ratio = 10 updates -> before updates 0, 10, 20, 30
+    assert agent.counters["model_trainings"] == 4
     assert agent.epoch == 0  # pre-training is not online time
     # the best 3 of the source's 6 episodes by raw return, in the source's order
     best = sorted(returns, reverse=True)[:3]
@@ -355,10 +458,10 @@ def test_demonstrations_from_a_tdmpc2_run_are_its_best_episodes_resmoothed_and_p
         np.testing.assert_allclose(e[1:].get(("next", "reward")).reshape(-1).double().numpy(),
                                    reference_smoothed(raw), rtol=1e-5, atol=1e-6)
         assert float(np.abs(reference_smoothed(raw) - raw).max()) > 1e-3
-    # the agent's real copy got every demonstration step at once (plus what the chunk's batches added)
+    # the agent's real buffer: every demonstration step, then the chunk's 10 steps
     real = agent.real.all()
     demo_obs = torch.cat([e[1:].get(("next", "observation")) for e in eps])
-    assert len(agent.real) >= 150
+    assert len(agent.real) == 150 + 10
     for e in eps:
         idx = (real["next_observation"].unsqueeze(1) == e[1:].get(("next", "observation")).unsqueeze(0)).all(-1)
         hit = idx.float().argmax(0)
@@ -420,5 +523,5 @@ def test_demonstrations_from_a_file_of_episodes(tmp_path):
     with pytest.raises(ValueError, match="num_demos"):
         presets.resolve(OmegaConf.create({"preset": "paper", "demos": str(path)}), "dmc-walker-walk")
     hand = presets.resolve(OmegaConf.create({"preset": "paper", "demos": str(path)}), "hand")
-    assert (hand["num_demos"], hand["pretrain_steps"]) == (100, 30000)
-    assert presets.resolve(OmegaConf.create({"preset": "paper"}), "robodesk")["num_demos"] == 68
+    assert (hand.num_demos, hand.pretrain_steps) == (100, 30000)
+    assert presets.resolve(OmegaConf.create({"preset": "paper"}), "robodesk").num_demos == 68

@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from dreamsmooth import RewardSmoother
-from dreamsmooth.backends.common.agent import PRIORITY_WEIGHT, PrioritizedReplay, TrainSpec
+from dreamsmooth.backends.common.agent import PRIORITY_WEIGHT, LoopClock, PrioritizedReplay, TrainSpec
 from dreamsmooth.backends.common.replay import make_replay, sample_windows, transitions, write_priorities
 from dreamsmooth.backends.tdmpc import presets
 from dreamsmooth.backends.tdmpc.agent import TdMpc
@@ -47,11 +47,11 @@ def test_reward_and_value_losses_are_rho_weighted_mse_by_hand():
     sum_t rho^t 2 r_t^2 = [6, 18] (mean 12); priority sum_t rho^t 2 |r_t| = [4, 6]."""
     _, learner = small_learner()
     _, _, priority, terms = learner.losses(*window_tensors([[1.0, 2.0], [3.0, 0.0]]))
-    assert terms["loss_reward"] == pytest.approx(6.0)
-    assert terms["loss_value"] == pytest.approx(12.0)
+    assert terms["reward_loss"] == pytest.approx(6.0)
+    assert terms["critic_loss"] == pytest.approx(12.0)
     torch.testing.assert_close(priority, torch.tensor([4.0, 6.0]))
     # the model loss: 2 consistency + 0.5 reward + 0.1 value (no term reaches the 1e4 clamp)
-    assert terms["loss_total"] == pytest.approx(2 * terms["loss_consistency"] + 0.5 * 6.0 + 0.1 * 12.0, rel=1e-5)
+    assert terms["model_loss"] == pytest.approx(2 * terms["loss_consistency"] + 0.5 * 6.0 + 0.1 * 12.0, rel=1e-5)
 
 
 def test_reward_loss_with_a_constant_prediction_by_hand():
@@ -61,7 +61,7 @@ def test_reward_loss_with_a_constant_prediction_by_hand():
     with torch.no_grad():
         model.reward[-1].bias.fill_(0.5)
     _, _, _, terms = learner.losses(*window_tensors([[1.0, 2.0], [3.0, 0.0]]))
-    assert terms["loss_reward"] == pytest.approx(3.875)
+    assert terms["reward_loss"] == pytest.approx(3.875)
 
 
 def test_importance_weights_scale_each_window_and_the_gradient_by_one_over_horizon():
@@ -70,7 +70,7 @@ def test_importance_weights_scale_each_window_and_the_gradient_by_one_over_horiz
     obs, act, r, term, _ = window_tensors([[1.0, 2.0], [3.0, 0.0]])
     loss, _, _, _ = learner.losses(obs, act, r, term, torch.tensor([1.0, 0.0]))
     _, _, _, only_first = learner.losses(obs[:1], act[:1], r[:1], term[:1], torch.ones(1))
-    assert float(loss.detach()) == pytest.approx(only_first["loss_total"] / 4, rel=1e-5)
+    assert float(loss.detach()) == pytest.approx(only_first["model_loss"] / 4, rel=1e-5)
 
 
 def test_terminations_stop_the_td_target():
@@ -196,17 +196,20 @@ def test_horizon_schedule_at_hand_computed_steps():
     assert planning_horizon(s, 3, 90_000) == 3  # never beyond the model's horizon
 
 
-def test_agent_schedules_count_seed_steps_and_acting():
+def test_agent_schedules_read_the_loops_clock():
     cfg = OmegaConf.create({"preset": "paper"})
     p = presets.resolve(cfg, pixels=False, episode_length=500)
     agent = TdMpc(p, pixels=False, obs_dim=3, action_dim=1, scale_actions=False, device="cpu")
+    clock = LoopClock(agent_steps=5000)  # the seed steps done
+    agent.bind_clock(clock)
     assert agent.step == 5000 and agent.plan_horizon() == 1 and agent.plan_min_std() == pytest.approx(0.41)
     obs = TensorDict({"observation": torch.zeros(1, 3), "is_init": torch.ones(1, 1, dtype=torch.bool)}, [1])
-    agent.acted = 1249  # step 6249: horizon still 1
+    clock.tick(1249)  # step 6249: horizon still 1
     _, (mean, _) = agent.act(obs, None, explore=True)
-    assert mean.shape == (1, 1, 1) and agent.step == 6250 and agent.plan_horizon() == 2
+    assert mean.shape == (1, 1, 1) and agent.step == 6249
+    clock.tick(1)
     _, (mean, _) = agent.act(obs, (mean, None), explore=False)  # the warm start grows with the horizon
-    assert mean.shape == (1, 2, 1) and agent.step == 6250  # greedy steps do not count
+    assert mean.shape == (1, 2, 1) and agent.plan_horizon() == 2 and agent.step == 6250  # acting counts nothing
 
 
 def test_planner_std_never_below_the_scheduled_bound():
@@ -214,8 +217,8 @@ def test_planner_std_never_below_the_scheduled_bound():
     p = presets.resolve(cfg, pixels=False, episode_length=500)
     agent = TdMpc(p, pixels=False, obs_dim=3, action_dim=2, scale_actions=False, device="cpu")
     obs = TensorDict({"observation": torch.randn(4, 3), "is_init": torch.ones(4, 1, dtype=torch.bool)}, [4])
-    for acted, bound in ((0, 0.5 - 0.45 * 1000 / 5000), (10_000, 0.05)):
-        agent.acted = acted
+    for steps, bound in ((1000, 0.5 - 0.45 * 1000 / 5000), (11_000, 0.05)):
+        agent.bind_clock(LoopClock(agent_steps=steps))
         assert agent.plan_min_std() == pytest.approx(bound)
         agent.act(obs, None, explore=False)
         assert agent.stats()["plan/std_mean"] >= bound - 1e-6
@@ -272,13 +275,13 @@ def test_training_windows_of_pixel_agent_stay_in_one_episode():
 def test_paper_preset_settings():
     s = presets.resolve(OmegaConf.create({"preset": "paper"}), pixels=False, episode_length=300)
     x = presets.resolve(OmegaConf.create({"preset": "paper"}), pixels=True, episode_length=300)
-    assert (s["latent_dim"], x["num_channels"], s["iterations"], x["iterations"]) == (128, 64, 12, 6)  # Table 2
-    assert (s["batch_size"], s["lr"], x["batch_size"], x["lr"]) == (512, 1e-3, 256, 3e-4)
-    assert (s["frame_stack"], x["frame_stack"], s["horizon"], s["num_pi_trajs"]) == (1, 3, 5, 25)
-    assert (s["reward_coef"], s["value_coef"], s["consistency_coef"], s["rho"]) == (0.5, 0.1, 2.0, 0.5)
-    assert (s["per_alpha"], s["per_beta"], s["seed_steps"], s["pretrain_updates"]) == (0.6, 0.4, 5000, 5000)
-    assert (s["momentum"], s["temperature"], s["tau"], s["update_freq"], s["discount"]) == (0.1, 0.5, 0.01, 2, 0.99)
-    assert s["collect_steps"] == 300  # updates after each episode
+    assert (s.latent_dim, x.num_channels, s.iterations, x.iterations) == (128, 64, 12, 6)  # Table 2
+    assert (s.batch_size, s.lr, x.batch_size, x.lr) == (512, 1e-3, 256, 3e-4)
+    assert (s.frame_stack, x.frame_stack, s.horizon, s.num_pi_trajs) == (1, 3, 5, 25)
+    assert (s.reward_coef, s.value_coef, s.consistency_coef, s.rho) == (0.5, 0.1, 2.0, 0.5)
+    assert (s.per_alpha, s.per_beta, s.seed_steps, s.pretrain_updates) == (0.6, 0.4, 5000, 5000)
+    assert (s.momentum, s.temperature, s.tau, s.update_freq, s.discount) == (0.1, 0.5, 0.01, 2, 0.99)
+    assert s.collect_steps == 300  # updates after each episode
     with pytest.raises(KeyError, match="algo.latent"):
         presets.resolve(OmegaConf.create({"latent": 3}), pixels=False, episode_length=300)
 

@@ -232,7 +232,7 @@ def test_optimizers_clipping_and_target_update_follow_the_reference():
     for k, v in nets.q_ensemble.target_q_params.data.items(True, True):
         torch.testing.assert_close(v, expected.get(k))
     assert learner.updates == 1
-    assert {"loss_consistency", "loss_reward", "loss_value", "loss_actor",
+    assert {"loss_consistency", "reward_loss", "critic_loss", "actor_loss", "model_loss",
             "model_grad_norm"} <= set(m)
     # clip at 1e-3: Adam's first step is lr-sized regardless, so check the stepper's clipping
     # by its effect on the gradients directly

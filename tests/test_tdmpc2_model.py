@@ -11,8 +11,8 @@ from tensordict import TensorDict
 from torchrl.modules.models.tdmpc2 import SimplicialNormalization, symlog_two_hot_decode
 from torchrl.objectives.tdmpc2 import symlog_two_hot
 
-from dreamsmooth.backends.tdmpc2.model import (
-    PixelEncoder, ShiftAug, build_networks, discount_from_episode_length)
+from dreamsmooth.backends.common.augment import ShiftAug
+from dreamsmooth.backends.tdmpc2.model import PixelEncoder, build_networks, discount_from_episode_length
 from dreamsmooth.backends.tdmpc2.presets import PRESETS, resolve
 
 import benchmark_scripts
@@ -143,16 +143,16 @@ def test_discount_heuristic():
 def test_presets():
     paper_state = resolve({"preset": "paper"}, pixels=False, episode_length=1000)
     paper_pix = resolve({"preset": "paper"}, pixels=True, episode_length=1000)
-    assert paper_state["latent_dim"] == 128 and paper_pix["num_channels"] == 64
-    assert paper_state["iterations"] == 12 and paper_pix["iterations"] == 6
-    assert paper_state["num_samples"] == 512 and paper_state["seed_steps"] == 5000
-    assert paper_state["discount"] == pytest.approx(0.995)
+    assert paper_state.latent_dim == 128 and paper_pix.num_channels == 64
+    assert paper_state.iterations == 12 and paper_pix.iterations == 6
+    assert paper_state.num_samples == 512 and paper_state.seed_steps == 5000
+    assert paper_state.discount == pytest.approx(0.995)
     # reference cadence: one update after every env step, pretraining burst = seed steps
-    assert paper_state["collect_steps"] == 1 and paper_state["update_ratio"] == 1.0
-    assert paper_state["pretrain_updates"] == paper_state["seed_steps"]
+    assert paper_state.collect_steps == 1 and paper_state.update_ratio == 1.0
+    assert paper_state.pretrain_updates == paper_state.seed_steps
     tiny = resolve({"preset": "tiny", "latent_dim": 32, "horizon": None}, pixels=False,
                    episode_length=200)
-    assert tiny["latent_dim"] == 32 and tiny["horizon"] == 3 and tiny["update_ratio"] < 1
+    assert tiny.latent_dim == 32 and tiny.horizon == 3 and tiny.update_ratio < 1
     with pytest.raises(KeyError):
         resolve({"preset": "tiny", "no_such_key": 1}, pixels=False, episode_length=None)
     assert set(PRESETS) == {"paper", "tiny"}

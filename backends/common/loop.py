@@ -1,6 +1,6 @@
 """The one training loop of every backend: ``train(cfg, run_dir, build_agent)``.
 
-    seed -> envs (dreamsmooth.envs) -> agent = build_agent(cfg, env, device) -> replay with
+    RunConfig -> device, threads, seed -> envs (dreamsmooth.envs) -> agent = build_agent(run, env, device) -> replay with
     RewardSmoothing on write -> [resume from run_dir/checkpoint, or insert the demonstrations the
     agent asks for (demos.py)] -> repeat:
         collect chunk (random actions before ``learning_starts``) -> rb.extend (smoothed on write)
@@ -8,12 +8,11 @@
         -> checkpoint (Every, a wall-clock period, on SIGINT/SIGTERM and at the end)
 
 An algorithm is an agent behind the protocol of :mod:`.agent`; everything else is here.
-``cfg`` keys (the harness's, see benchmarks/conf/config.yaml): ``algo`` (the agent's), ``env.name``/``env.options``, ``smooth`` (RewardSmoother kwargs), ``seed``,
-``steps`` (budget in agent steps of all envs together; ``env_steps`` in the logs are frames, agent
-steps x action repeat), ``eval_every``/``checkpoint_every``/``log_every`` (agent steps; 0: only at
-the end), ``checkpoint_minutes`` (wall-clock checkpoint period), ``eval_episodes``, ``device``
-(``auto|cpu|cuda|cuda:N``), ``logger``, ``threads``, ``video`` (``auto|true|false``: the first
-evaluation episode as a video, :mod:`.video`).
+``cfg`` (the harness's config, a dict or an object) is read once into a
+:class:`~.config.RunConfig` (every key, its default and its allowed values are there:
+``algo``, ``env``, ``smooth``, ``replay``, ``seed``, ``steps``, ``eval_every``, ...);
+:func:`.runtime.setup` then sets the device, torch's threads and the seeds, and ``build_agent``
+receives the RunConfig (its ``algo`` and ``env``).
 
 Checkpoints (:mod:`.checkpoint`, atomic) hold the agent's state, the smoothing transform's pending
 steps, the stepper's stream counters and episode ids, the schedules, counters, RNG states and the
@@ -27,26 +26,27 @@ from __future__ import annotations
 
 import math
 import pathlib
-import random
 import signal
 import time
 import warnings
 from collections import defaultdict
 
 import numpy as np
-import torch
 
 from dreamsmooth import RewardSmoother
 
 from . import checkpoint, demos, guards, metrics, progress, sparse_sampler
+from .agent import LoopClock, check_agent
 from .collect import EnvStepper
-from .config import cfg_get
-from .devices import resolve_device
+from .config import RunConfig
 from .evaluate import evaluate
-from .replay import load_sampler_state, make_replay, replay_update, sampler_state
+from .replay import (TransitionTracker, load_sampler_state, make_replay, replay_update, sampler_state,
+                     stored_entries, written_entries)
 from .replay_log import load_run
+from .run_identity import check_resume, run_identity
 from .run_lock import locked_run_dir
 from .run_logger import RunLogger
+from .runtime import seed_everything, setup as setup_runtime  # noqa: F401 - seed_everything: part of this module's API
 from .video import VIDEO_KEY, resolve as resolve_video
 from .schedules import Every, Ratio
 
@@ -76,12 +76,6 @@ def make_env(name: str, options=None, seed: int | None = None):
     if seed is not None:
         env.set_seed(seed)
     return env
-
-
-def seed_everything(seed: int) -> None:
-    random.seed(seed)
-    np.random.seed(seed % 2**32)
-    torch.manual_seed(seed)
 
 
 def smoother_settings(smoother: RewardSmoother) -> dict:
@@ -141,21 +135,15 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
     device)`` makes; returns the final metrics (the last evaluation's and the counters)."""
     run_dir = pathlib.Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    device = resolve_device(cfg_get(cfg, "device", "auto"))
-    threads = int(cfg_get(cfg, "threads", 0) or 0)
-    if threads:
-        torch.set_num_threads(threads)
-    seed = int(cfg_get(cfg, "seed", 0))
-    seed_everything(seed)
-    total = int(cfg_get(cfg, "steps", 10_000))
-    eval_every = int(cfg_get(cfg, "eval_every", 0) or 0)
-    eval_episodes = int(cfg_get(cfg, "eval_episodes", 1))
-    ckpt_every = int(cfg_get(cfg, "checkpoint_every", 0) or 0)
-    ckpt_seconds = 60.0 * float(cfg_get(cfg, "checkpoint_minutes", 5.0))
-    log_every = int(cfg_get(cfg, "log_every", 1000) or 1000)
-    env_name, env_options = str(cfg.env.name), dict(cfg_get(cfg.env, "options", {}) or {})
+    run = RunConfig.from_config(cfg)  # every top-level setting, checked once; the loop reads only this
+    device = setup_runtime(run)  # device, torch threads, seeds
+    seed, total, eval_episodes = run.seed, run.steps, run.eval_episodes
+    eval_every, ckpt_every, log_every = run.eval_every, run.checkpoint_every, run.log_every
+    ckpt_seconds = 60.0 * run.checkpoint_minutes
+    env_name, env_options = run.env.name, dict(run.env.options)
     first_env = make_env(env_name, env_options, seed)
-    agent = build_agent(cfg, first_env, device)
+    agent = build_agent(run, first_env, device)
+    check_agent(agent, getattr(build_agent, "__module__", repr(build_agent)))  # the protocol: a missing method fails here
     spec = agent.spec
     num_envs = int(spec.num_envs)
     if num_envs < 1:
@@ -164,8 +152,11 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
     wrap = getattr(agent, "wrap_env", lambda e: e)
     envs = [wrap(e) for e in raw_envs]
     repeat = int(getattr(raw_envs[0], "action_repeat", 1) or 1)
-    video_keys = resolve_video(cfg_get(cfg, "video", "auto"), first_env, spec.obs_keys)
-    smoother = RewardSmoother(**(dict(cfg_get(cfg, "smooth", {}) or {}) or {"kernel": "none"}))
+    clock = LoopClock(action_repeat=repeat)  # the agent's read-only view of the counters (agent.py)
+    if getattr(agent, "bind_clock", None) is not None:
+        agent.bind_clock(clock)
+    video_keys = resolve_video(run.video, first_env, spec.obs_keys)
+    smoother = RewardSmoother(**run.smooth)
     # demonstrations (demos.py): only agents that ask for them (agent.demo_source); loaded on resume
     # too, to size the replay as before (the source must still exist)
     demo_source = getattr(agent, "demo_source", None)
@@ -174,9 +165,15 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
     # the storage is allocated at full capacity on first write, so it is never made larger than the run can fill
     capacity = max(min(int(spec.capacity), 2 * (total + num_envs) + demos.entries_needed(demo_episodes)),
                    spec.length + 2)
-    oversample = sparse_sampler.from_config(cfg_get(cfg, "replay"))  # replay.oversample_sparse (Fig. 10); None: uniform
+    oversample = sparse_sampler.from_config(run.replay.as_dict())  # replay.oversample_sparse (Fig. 10); None: uniform
     rb, transform = make_replay(spec, capacity, smoother, num_envs, run_dir / "replay_memmap", oversample=oversample)
-    stepper = EnvStepper(envs, agent, spec.obs_keys, smoother)
+    stepper = EnvStepper(envs, agent, spec.obs_keys, smoother, clock=clock)
+    observe, tracker = getattr(agent, "observe", None), TransitionTracker(spec.obs_keys)
+
+    def observed(entries) -> None:  # the agent's observe hook: what the replay wrote, as transitions
+        steps = tracker(entries) if observe is not None else None
+        if steps is not None:
+            observe(steps.to(device))
     evals, ckpts, logs = Every(eval_every), Every(ckpt_every), Every(log_every)
     ratio = Ratio(spec.update_ratio, burst=spec.pretrain_updates)
     counters = {"agent_steps": 0, "updates": 0, "episodes": 0, "wall_time": 0.0}
@@ -185,6 +182,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
     state, replay_log = load_run(run_dir, rb)
     resumed = state is not None
     if resumed:
+        check_resume(state, cfg, run_dir)  # the checkpoint is this run's (algo, env, smoothing, seed, replay)
         saved = state.get("smoother")
         if saved is not None and saved != smoother_settings(smoother):
             raise ValueError(f"{run_dir} was trained with smoothing {saved}, not {smoother_settings(smoother)}; "
@@ -195,22 +193,27 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
         for obj, key in ((evals, "eval"), (ckpts, "checkpoint"), (logs, "log"), (ratio, "ratio")):
             obj.load_state_dict(state["schedules"][key])
         counters = dict(state["counters"])
+        clock.set(counters["agent_steps"], counters["updates"])
         final.update(state.get("final", {}))  # the last evaluation: a finished run started again is not re-evaluated
         checkpoint.restore_rng(state["rng"])
         load_sampler_state(rb, state.get("sampler"))  # PER priorities (checkpoints before they were saved: none)
-        transform.flush(rb)  # the cut episode: its pending steps are written (as truncated)
+        if observe is not None:  # the restored replay first: the agent's copy is never checkpointed
+            observed(stored_entries(rb))
+        observed(transform.flush(rb))  # the cut episode: its pending steps are written (as truncated)
         for i, env in enumerate(envs):  # new episodes, not the first ones again
             env.set_seed(seed + i + 1 + counters["agent_steps"])
         print(f"resuming {run_dir} from agent step {counters['agent_steps']} of {total}", flush=True)
     elif demo_episodes:  # a new run: the demonstrations go in first, smoothed like any episode
         demo_batch = demos.insert(rb, envs[0], demo_episodes, spec.obs_keys, stream=num_envs)
+        if observe is not None:
+            observed(stored_entries(rb))
         observe = getattr(agent, "observe_demonstrations", None)
         if observe is not None:
             observe(demo_batch.to(device))
         print(f"{len(demo_episodes)} demonstration episodes ({len(demo_batch)} steps, raw returns "
               f"{min(map(demos.raw_return, demo_episodes)):.1f}..{max(map(demos.raw_return, demo_episodes)):.1f}) "
               f"from {demo_source.path}", flush=True)
-    logger = RunLogger(run_dir, cfg_get(cfg, "logger", "csv"), resume=resumed,
+    logger = RunLogger(run_dir, run.logger, resume=resumed,
                        resume_step=counters["agent_steps"] if resumed else None)
     # enough stored steps for one window in some stream (streams advance in lockstep; each holds
     # back at most future_radius steps)
@@ -239,7 +242,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
             "schedules": {"eval": evals.state_dict(), "checkpoint": ckpts.state_dict(),
                           "log": logs.state_dict(), "ratio": ratio.state_dict()},
             "counters": dict(counters), "rng": checkpoint.rng_state(), "sampler": sampler_state(rb),
-            "smoother": smoother_settings(smoother), "final": dict(final)}, buffers={"replay": replay_log})
+            "smoother": smoother_settings(smoother), "final": dict(final), "identity": run_identity(cfg)}, buffers={"replay": replay_log})
         replay_log.prune()
         last_save = time.perf_counter()
 
@@ -250,7 +253,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
         step = counters["agent_steps"]
         out = evaluate(eval_env, agent, smoother, episodes=eval_episodes, obs_keys=spec.obs_keys,
                        run_dir=run_dir, step=step,
-                       sparse_threshold=cfg_get(cfg.algo, "sparse_threshold"), video_keys=video_keys,
+                       sparse_threshold=run.sparse_threshold, video_keys=video_keys,
                        on_video=lambda frames: logger.log_video(step, VIDEO_KEY, frames))
         out.update(step_metrics())
         logger.log(step, out)
@@ -265,13 +268,15 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
                 random_policy = counters["agent_steps"] < spec.learning_starts
                 chunks, finished = stepper.collect(n, random_policy=random_policy)
                 for chunk in chunks:  # one env's entries each (reset entries make their lengths differ)
-                    rb.extend(chunk)
+                    observed(written_entries(rb, rb.extend(chunk)))
                 counters["agent_steps"] += n * num_envs
+                clock.set(counters["agent_steps"], counters["updates"])
                 step = counters["agent_steps"]
                 if step >= spec.learning_starts and len(rb) >= min_stored:
                     for _ in range(ratio(n * num_envs)):
                         upd_rows.append(replay_update(rb, spec, guard, agent, device, step))
                         counters["updates"] += 1
+                        clock.set(counters["agent_steps"], counters["updates"])
                 for ep in finished:
                     counters["episodes"] += 1
                     row = {metrics.TRAIN_RETURN: ep["return"], metrics.TRAIN_LENGTH: float(ep["length"])}

@@ -24,7 +24,25 @@ Evaluation (every ``eval_every`` agent steps, greedy policy, ``eval_episodes`` e
 Training: :data:`TRAIN_RETURN`, :data:`TRAIN_RETURN_SMOOTHED`, :data:`TRAIN_LENGTH` per finished
 episode; the counters :data:`AGENT_STEPS`, :data:`ENV_STEPS`, :data:`UPDATES`, :data:`EPISODES`,
 :data:`FPS` (agent steps per second), :data:`WALL_TIME` (seconds, summed over resumes); each agent's
-own update metrics under ``train/<name>`` (its ``update`` returns ``{name: value}``).
+own update metrics under ``train/<name>`` (its ``update`` returns ``{name: value}``; the log row
+holds their mean over the updates since the previous row).
+
+Update metrics every backend names alike (:data:`SHARED_UPDATE_METRICS`; an agent returns the bare
+name, the logs hold ``train/<name>``); the other names are each backend's own:
+
+- :data:`REWARD_LOSS` (``train/reward_loss``, every backend): the reward model's training loss on
+  the reward it is trained on (the smoothed one), without the backend's loss coefficient.
+  DreamerV3: the reward head's loss (two-hot NLL, or symlog L1/L2, ``algo.reward_loss``), mean over
+  the batch; TD-MPC: the reward MSE summed over the horizon with weights ``rho**t``, batch mean;
+  TD-MPC2: torchrl's reward cross-entropy (``rho**t``-weighted, divided by the horizon); MBPO: the
+  reward output's term of the ensemble's Gaussian NLL (standardised units, mean over members and
+  samples of the last training epoch; logged at each model fit).
+- :data:`MODEL_LOSS` (``train/model_loss``): the world model's total loss (DreamerV3, TD-MPC,
+  TD-MPC2: with their coefficients) or MBPO's ensemble loss per member (NLL + weight decay + bounds).
+- :data:`ACTOR_LOSS` (``train/actor_loss``): the policy's loss (DreamerV3's actor, the TD-MPC
+  policies, MBPO's SAC actor).
+- :data:`CRITIC_LOSS` (``train/critic_loss``): the value loss (DreamerV3's critic, the TD-MPC
+  Q-ensembles' TD loss without coefficient, MBPO's SAC Q-functions).
 """
 
 from __future__ import annotations
@@ -44,6 +62,18 @@ TRAIN_PREFIX = "train/"
 TRAIN_RETURN = "train/return"
 TRAIN_RETURN_SMOOTHED = "train/return_smoothed"
 TRAIN_LENGTH = "train/length"
+
+#: update metrics every backend names alike (an agent's ``update`` returns these bare names)
+REWARD_LOSS = "reward_loss"
+MODEL_LOSS = "model_loss"
+ACTOR_LOSS = "actor_loss"
+CRITIC_LOSS = "critic_loss"
+SHARED_UPDATE_METRICS = (REWARD_LOSS, MODEL_LOSS, ACTOR_LOSS, CRITIC_LOSS)
+#: their logged names
+TRAIN_REWARD_LOSS = TRAIN_PREFIX + REWARD_LOSS
+TRAIN_MODEL_LOSS = TRAIN_PREFIX + MODEL_LOSS
+TRAIN_ACTOR_LOSS = TRAIN_PREFIX + ACTOR_LOSS
+TRAIN_CRITIC_LOSS = TRAIN_PREFIX + CRITIC_LOSS
 
 AGENT_STEPS = "agent_steps"
 ENV_STEPS = "env_steps"

@@ -283,6 +283,4 @@ class Dreamer:
 def build_agent(cfg, env, device) -> Dreamer:
     """The DreamerV3 agent for the harness config ``cfg`` and an env like ``env``."""
     dcfg = model_config(cfg)
-    if dcfg.threads:
-        torch.set_num_threads(int(dcfg.threads))
     return Dreamer(obs_shapes_of(env), env.action_spec, dcfg, device)

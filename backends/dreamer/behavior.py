@@ -35,6 +35,8 @@ import torch
 from torch import nn
 from torchrl.modules.value_norm import PercentileValueNorm
 
+from dreamsmooth.backends.common.metrics import ACTOR_LOSS, CRITIC_LOSS
+
 from .dists import BoundedNormal, OneHotST, TwoHot
 from .networks import mlp_head
 from .presets import DreamerConfig
@@ -154,7 +156,7 @@ class ActorCritic(nn.Module):
         act = traj["action"].detach().float()
         act = act.argmax(-1).float() if self.discrete else act
         metrics = {
-            "actor/loss": float(loss.detach()),
+            ACTOR_LOSS: float(loss.detach()),
             "actor/entropy": float(ent.detach().mean()),
             "actor/return_mean": float(ret.detach().mean()),
             "actor/return_scale": float(scale),
@@ -177,7 +179,7 @@ class ActorCritic(nn.Module):
             loss = loss + cfg.slowreg * self.twohot.loss(logits, slow_target)
         loss = (loss * traj["weight"][:-1]).mean()
         with torch.no_grad():
-            metrics = {"critic/loss": float(loss), "critic/value_mean": float(self.twohot.mean(logits).mean())}
+            metrics = {CRITIC_LOSS: float(loss), "critic/value_mean": float(self.twohot.mean(logits).mean())}
         return loss, metrics
 
     @torch.no_grad()

@@ -78,7 +78,7 @@ REWARD_LOSSES = ("twohot", "l1", "l2")
 ARCHS = ("2023", "torchrl")
 
 
-@dataclass
+@dataclass(frozen=True)
 class DreamerConfig:
     # --- world model sizes
     deter: int = 512
@@ -147,7 +147,6 @@ class DreamerConfig:
     # --- speed
     precision: str = "auto"  # "bfloat16": autocast of forward passes (reference: 16-bit compute); "float32"; "auto": bfloat16 only on a device with native bfloat16 matmul
     compile: bool = False  # torch.compile the RSSM observe step and the imagination step (CPU: slow to compile)
-    threads: int = 0  # torch.set_num_threads if > 0
 
     @property
     def discount(self) -> float:
@@ -243,7 +242,8 @@ def make_config(preset: str = "tiny", size: str | None = None, env_name: str | N
     fields = {f.name for f in dataclasses.fields(DreamerConfig)}
     unknown = set(overrides) - fields
     if unknown:
-        raise ValueError(f"unknown DreamerV3 settings: {sorted(unknown)}")
+        raise ValueError(f"unknown DreamerV3 settings {sorted(f'algo.{k}' for k in unknown)}; "
+                         f"the DreamerV3 settings are {sorted(fields)} (and preset, size)")
     conv = {}
     for k, v in overrides.items():
         if k in ("cnn_mults", "retnorm_percentiles"):

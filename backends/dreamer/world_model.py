@@ -23,6 +23,8 @@ from torch import nn
 from torch.nn import functional as F
 from torchrl.objectives.dreamer_v3 import categorical_kl_terms
 
+from dreamsmooth.backends.common.metrics import MODEL_LOSS, REWARD_LOSS
+
 from .dists import reward_dist
 from .networks import RSSM, MultiDecoder, MultiEncoder, mlp_head
 from .presets import DreamerConfig
@@ -99,8 +101,9 @@ class WorldModel(nn.Module):
         )
         with torch.no_grad():
             pred_reward = self.twohot.mean(reward_logits)
-            metrics = {f"wm/{k}_loss": float(v) for k, v in losses.items()}
-            metrics["wm/loss"] = float(total)
+            metrics = {f"wm/{k}_loss": float(v) for k, v in losses.items() if k != "reward"}
+            metrics[REWARD_LOSS] = float(losses["reward"])  # the shared names (common/metrics.py)
+            metrics[MODEL_LOSS] = float(total)
             metrics["wm/reward_pred_max"] = float(pred_reward.abs().max())
             metrics["wm/reward_data_max"] = float(batch["reward"].abs().max())
             # entropy of the sampled (1% unimix) posterior, as the reference's post_ent

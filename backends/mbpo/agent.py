@@ -3,15 +3,16 @@
 Data flow inside :meth:`Mbpo.update` (the loop calls it ``update_ratio`` times per agent step with
 ``[batch_size, 1]`` real transitions whose ``("next", "reward")`` the loop's replay has smoothed):
 
-1. The batch's transitions are copied into the agent's *real* buffer (:mod:`.buffers`), each
-   replay step once (deduplicated by ``stream_id``/``stream_step``). The protocol gives the agent
-   no handle on the loop's replay, so this copy of what the loop samples is the model's training
-   set; at the paper's 20 updates x 256 per step nearly every stored step is copied within a few
-   steps of being written. It holds the smoothed reward, never ``reward_raw``.
-2. The agent's clock ``learning_starts + updates / update_ratio`` (agent steps) decides when the
-   model is retrained: at the first update and every ``model_train_every`` steps after. Then
+1. The model's training set is the agent's *real* buffer (:mod:`.buffers`): every transition the
+   loop's replay writes, once each, handed over by the loop's ``observe`` hook right after the
+   write (demonstrations included; on resume the restored replay again, so it is not
+   checkpointed), as jannerm/mbpo's env pool holds every real transition. It holds the smoothed
+   reward, never ``reward_raw``.
+2. The loop's clock (``bind_clock``: agent steps and updates) decides when the model is retrained:
+   at the first update, then every ``model_train_every`` agent steps (in the pre-training burst,
+   where agent steps stand still, every ``model_train_every * update_ratio`` updates). Then
    ``rollout_batch_size`` start states from the real buffer are rolled out ``k`` steps
-   (:func:`.buffers.rollout_length` of the epoch ``(clock - learning_starts) // epoch_length``)
+   (:func:`.buffers.rollout_length` of the epoch ``(agent_steps - learning_starts) // epoch_length``)
    with the current SAC policy through a randomly chosen elite per sample, sampling the member's
    Gaussian (its mean with ``deterministic_rollouts``); the predicted rewards and next states go
    into the *model* buffer (never smoothed), sized to hold ``model_retain_epochs`` epochs.
@@ -39,13 +40,13 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from dreamsmooth.backends.common.actions import needs_unit_scaling, unit_action_env
-from dreamsmooth.backends.common.agent import TrainSpec
+from dreamsmooth.backends.common.agent import Clock, TrainSpec
 from dreamsmooth.backends.common.config import cfg_get
+from dreamsmooth.backends.common.metrics import ACTOR_LOSS, CRITIC_LOSS
 from dreamsmooth.backends.common.demos import DemoSource
-from dreamsmooth.backends.common.replay import STEP_KEY, STREAM_KEY
 
 from . import presets
-from .buffers import SeenSteps, TransitionBuffer, model_buffer_capacity, rollout_length
+from .buffers import TransitionBuffer, model_buffer_capacity, rollout_length
 from .ensemble import GaussianEnsemble
 
 OBS_KEY = "observation"
@@ -70,15 +71,15 @@ def check_env(env) -> tuple[int, int, bool]:
 class Mbpo:
     """MBPO with the settings ``p`` of :func:`.presets.resolve` (see the module docstring)."""
 
-    def __init__(self, p: dict, *, obs_dim: int, action_dim: int, scale_actions: bool, device):
-        self.p, self.device = dict(p), torch.device(device)
+    def __init__(self, p: presets.MbpoConfig, *, obs_dim: int, action_dim: int, scale_actions: bool, device):
+        self.p, self.device = p, torch.device(device)
         self.obs_dim, self.action_dim, self.scale_actions = obs_dim, action_dim, scale_actions
         self.model = GaussianEnsemble(
-            obs_dim + action_dim, 1 + obs_dim, ensemble_size=int(p["ensemble_size"]),
-            num_elites=int(p["num_elites"]), hidden=int(p["model_hidden"]), layers=int(p["model_layers"]),
-            weight_decay=p["model_weight_decay"], lr=float(p["model_lr"]),
-            nll_beta=float(p["model_nll_beta"])).to(self.device)
-        width, depth = int(p["sac_hidden"]), int(p["sac_layers"])
+            obs_dim + action_dim, 1 + obs_dim, ensemble_size=int(p.ensemble_size),
+            num_elites=int(p.num_elites), hidden=int(p.model_hidden), layers=int(p.model_layers),
+            weight_decay=p.model_weight_decay, lr=float(p.model_lr),
+            nll_beta=float(p.model_nll_beta)).to(self.device)
+        width, depth = int(p.sac_hidden), int(p.sac_layers)
         actor_net = nn.Sequential(MLP(in_features=obs_dim, out_features=2 * action_dim, num_cells=[width] * depth,
                                       activation_class=nn.ReLU), NormalParamExtractor())
         self.actor = ProbabilisticActor(
@@ -89,39 +90,41 @@ class Mbpo:
             return_log_prob=False).to(self.device)
         self.qnet = ValueOperator(MLP(in_features=obs_dim + action_dim, out_features=1, num_cells=[width] * depth,
                                       activation_class=nn.ReLU), in_keys=[OBS_KEY, "action"]).to(self.device)
-        target_entropy = p["target_entropy"]
+        target_entropy = p.target_entropy
         self.loss = SACLoss(self.actor, self.qnet, num_qvalue_nets=2, loss_function="l2",
-                            alpha_init=float(p["alpha_init"]),
+                            alpha_init=float(p.alpha_init),
                             target_entropy=target_entropy if target_entropy == "auto" else float(target_entropy),
                             action_spec=None if target_entropy != "auto" else _unit_box(action_dim, self.device),
                             delay_qvalue=True).to(self.device)
-        self.loss.make_value_estimator(gamma=float(p["gamma"]))
-        self.target_updater = SoftUpdate(self.loss, tau=float(p["tau"]))
-        lr = float(p["lr"])
+        self.loss.make_value_estimator(gamma=float(p.gamma))
+        self.target_updater = SoftUpdate(self.loss, tau=float(p.tau))
+        lr = float(p.lr)
         self.optimizers = {
             "actor": torch.optim.Adam(self.loss.actor_network_params.flatten_keys().values(), lr=lr),
             "qvalue": torch.optim.Adam(self.loss.qvalue_network_params.flatten_keys().values(), lr=lr),
             "alpha": torch.optim.Adam([self.loss.log_alpha], lr=lr)}
-        self.real = TransitionBuffer(int(p["buffer_size"]), obs_dim, action_dim, self.device)
-        self.seen = SeenSteps(self.device)
-        self.rollout_len = rollout_length(p["rollout_schedule"], 0)
+        self.real = TransitionBuffer(int(p.buffer_size), obs_dim, action_dim, self.device)
+        self.rollout_len = rollout_length(p.rollout_schedule, 0)
         self.model_data = TransitionBuffer(self._model_capacity(self.rollout_len), obs_dim, action_dim, self.device)
         # demonstrations (paper Table 3): they replace the random steps; pretrain_steps SAC updates
-        # (with model fits on the agent's clock) are the loop's one-off burst before the updates per step
-        self.demo_source = DemoSource(str(p["demos"]), int(p["num_demos"])) if p["demos"] else None
-        self.learning_starts = 0 if self.demo_source else int(p["learning_starts"])
-        self.pretrain_updates = int(p["pretrain_steps"]) if self.demo_source else 0
-        self.counters = {"updates": 0, "model_trainings": 0, "next_model_train": float(self.learning_starts)}
+        # (with model refits every model_train_every * update_ratio of them) are the loop's one-off
+        # burst before the updates per step
+        self.demo_source = DemoSource(str(p.demos), int(p.num_demos)) if p.demos else None
+        self.learning_starts = 0 if self.demo_source else int(p.learning_starts)
+        self.pretrain_updates = int(p.pretrain_steps) if self.demo_source else 0
+        self.clock: Clock = Clock()  # the loop's (bind_clock); this one stands still outside a loop
+        # the last model fit, on the loop's clock (None: no fit yet)
+        self.counters = {"model_trainings": 0, "fit_step": None, "fit_update": None}
         self.spec = TrainSpec(
-            capacity=int(p["buffer_size"]), batch_size=int(p["batch_size"]), length=1, across_episodes=False,
+            capacity=int(p.buffer_size), batch_size=int(p.batch_size), length=1, across_episodes=False,
             obs_keys=(OBS_KEY,), learning_starts=self.learning_starts, pretrain_updates=self.pretrain_updates,
-            update_ratio=float(p["update_ratio"]), collect_steps=int(p["collect_steps"]),
-            num_envs=int(p["num_envs"]))
+            update_ratio=float(p.update_ratio), collect_steps=int(p.collect_steps),
+            num_envs=int(p.num_envs))
 
     def _model_capacity(self, length: int) -> int:
         p = self.p
-        return model_buffer_capacity(int(p["rollout_batch_size"]), length, int(p["epoch_length"]),
-                                     int(p["model_train_every"]), int(p["model_retain_epochs"]))
+        return model_buffer_capacity(int(p.rollout_batch_size), length, int(p.epoch_length),
+                                     int(p.model_train_every), int(p.model_retain_epochs))
 
     # ------------------------------------------------------------------ acting
     def wrap_env(self, env):
@@ -145,34 +148,30 @@ class Mbpo:
         return td.get("action")
 
     # ------------------------------------------------------------------ learning
-    @property
-    def clock(self) -> float:
-        """Agent steps this update belongs to (the loop gives ``update_ratio`` updates per step);
-        pre-training updates count as ``update_ratio`` per step too, so the model is refitted every
-        ``model_train_every * update_ratio`` updates throughout."""
-        return self.learning_starts + self.counters["updates"] / max(float(self.p["update_ratio"]), 1e-12)
+    def bind_clock(self, clock: Clock) -> None:
+        """The loop's read-only clock (agent steps, updates): the model-fit schedule and epochs."""
+        self.clock = clock
 
     @property
     def epoch(self) -> int:
-        """Epochs of ``epoch_length`` online agent steps (after the random steps and pre-training)."""
-        online = self.clock - self.learning_starts - self.pretrain_updates / max(float(self.p["update_ratio"]), 1e-12)
-        return int(max(online, 0.0) // int(self.p["epoch_length"]))
+        """Epochs of ``epoch_length`` agent steps counted from the end of the random steps."""
+        return int(max(self.clock.agent_steps - self.learning_starts, 0) // int(self.p.epoch_length))
 
-    def observe_demonstrations(self, batch: TensorDictBase) -> int:
-        """The loop's hook (:mod:`dreamsmooth.backends.common.demos`): every demonstration transition
-        ``[N, 1]`` (smoothed rewards) into the real copy at once, so that the first model fit sees
-        all of them; returns how many were new."""
-        return self.store_real(batch)
+    def model_fit_due(self) -> bool:
+        """Refit the model at the first update and then once ``model_train_every`` agent steps, or
+        ``model_train_every * update_ratio`` updates (the pre-training burst, where agent steps
+        stand still), have passed since the last fit."""
+        if self.counters["fit_step"] is None:
+            return True
+        every = int(self.p.model_train_every)
+        return (self.clock.agent_steps >= self.counters["fit_step"] + every
+                or self.clock.updates >= self.counters["fit_update"] + every * float(self.p.update_ratio))
 
-    def store_real(self, batch: TensorDictBase) -> int:
-        """Copy the new transitions of a loop batch into the real buffer; how many were new."""
-        flat = batch.reshape(-1)
-        mask = self.seen.new(flat.get(STREAM_KEY), flat.get(STEP_KEY))
-        if not bool(mask.any()):
-            return 0
-        new = flat[mask]
-        self.real.add(**_fields(new))
-        return int(mask.sum())
+    def observe(self, steps: TensorDictBase) -> None:
+        """The loop's hook: every transition the replay writes ``[N]`` (smoothed rewards, each
+        once), demonstrations included, goes into the real buffer, the model's training set
+        (jannerm/mbpo's env pool); on resume the loop hands it the restored replay again."""
+        self.real.add(**_fields(steps.reshape(-1)))
 
     def model_dataset(self) -> tuple[torch.Tensor, torch.Tensor]:
         """The model's training inputs ``[s, a]`` and targets ``[r, s' - s]`` from the real buffer."""
@@ -185,9 +184,9 @@ class Mbpo:
         x, y = self.model_dataset()
         p = self.p
         self.model.train()
-        out = self.model.fit(x, y, batch_size=int(p["model_batch_size"]), holdout_ratio=float(p["holdout_ratio"]),
-                             max_holdout=int(p["max_holdout"]), patience=int(p["model_patience"]),
-                             max_epochs=None if p["max_model_epochs"] is None else int(p["max_model_epochs"]))
+        out = self.model.fit(x, y, batch_size=int(p.model_batch_size), holdout_ratio=float(p.holdout_ratio),
+                             max_holdout=int(p.max_holdout), patience=int(p.model_patience),
+                             max_epochs=None if p.max_model_epochs is None else int(p.max_model_epochs))
         self.counters["model_trainings"] += 1
         return out
 
@@ -200,17 +199,17 @@ class Mbpo:
         member = self.model.elites[torch.randint(self.model.num_elites, (n,), device=self.device)]
         rows = torch.arange(n, device=self.device)
         mu, v = mean[member, rows], var[member, rows]
-        out = mu if self.p["deterministic_rollouts"] else mu + v.sqrt() * torch.randn_like(mu)
+        out = mu if self.p.deterministic_rollouts else mu + v.sqrt() * torch.randn_like(mu)
         return out[:, :1], obs + out[:, 1:]
 
     @torch.no_grad()
     def rollout(self) -> int:
         """Roll the model out from real start states into the model buffer; transitions added."""
-        length = rollout_length(self.p["rollout_schedule"], self.epoch)
+        length = rollout_length(self.p.rollout_schedule, self.epoch)
         if length != self.rollout_len:
             self.rollout_len = length
             self.model_data.resize(self._model_capacity(length))
-        obs = self.real.sample(int(self.p["rollout_batch_size"]))["observation"]
+        obs = self.real.sample(int(self.p.rollout_batch_size))["observation"]
         added = 0
         for _ in range(length):
             action = self._policy(obs)
@@ -223,14 +222,10 @@ class Mbpo:
 
     def update(self, batch: TensorDictBase) -> dict[str, float]:
         out: dict[str, float] = {}
-        self.store_real(batch)
-        self.counters["updates"] += 1
-        if self.clock >= self.counters["next_model_train"] and len(self.real) >= 2:
+        if self.model_fit_due() and len(self.real) >= 2:
             out.update(self.train_model())
             self.rollout()
-            every = float(self.p["model_train_every"])
-            while self.counters["next_model_train"] <= self.clock:
-                self.counters["next_model_train"] += every
+            self.counters["fit_step"], self.counters["fit_update"] = self.clock.agent_steps, self.clock.updates
         out["rollout_length"] = float(self.rollout_len)
         out["model_buffer_size"] = float(len(self.model_data))
         out["real_buffer_size"] = float(len(self.real))
@@ -241,9 +236,9 @@ class Mbpo:
 
     def sac_batch(self, batch: TensorDictBase) -> TensorDict:
         """``real_ratio * batch_size`` real transitions of the loop's batch and the rest from the model buffer."""
-        b = int(self.p["batch_size"])
+        b = int(self.p.batch_size)
         flat = batch.reshape(-1)
-        n_real = min(int(round(float(self.p["real_ratio"]) * b)), flat.shape[0])
+        n_real = min(int(round(float(self.p.real_ratio) * b)), flat.shape[0])
         if len(self.model_data) == 0:
             n_real = flat.shape[0]
         real = _fields(flat[:n_real])
@@ -265,8 +260,9 @@ class Mbpo:
         for opt in self.optimizers.values():
             opt.step()
         self.target_updater.step()
-        return {f"sac/{k}": float(losses[k].detach())
-                for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")}
+        out = {ACTOR_LOSS: float(losses["loss_actor"].detach()), CRITIC_LOSS: float(losses["loss_qvalue"].detach())}
+        out.update({f"sac/{k}": float(losses[k].detach()) for k in ("loss_alpha", "alpha", "entropy")})
+        return out
 
     @torch.no_grad()
     def predict_rewards(self, episode: TensorDictBase) -> torch.Tensor:
@@ -278,20 +274,18 @@ class Mbpo:
     def state_dict(self) -> dict:
         return {"model": self.model.full_state_dict(), "loss": self.loss.state_dict(),
                 "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
-                "real": self.real.state_dict(), "seen": self.seen.state_dict(),
                 "model_data": self.model_data.state_dict(), "rollout_len": self.rollout_len,
-                "counters": dict(self.counters), "params": _plain(self.p)}
+                "counters": dict(self.counters), "params": _plain(self.p.as_dict())}
 
     def load_state_dict(self, state: dict) -> None:
         self.model.load_full_state_dict(state["model"])
         self.loss.load_state_dict(state["loss"])
         for k, o in self.optimizers.items():
             o.load_state_dict(state["optimizers"][k])
-        self.real.load_state_dict(state["real"])
-        self.seen.load_state_dict(state["seen"])
         self.model_data.load_state_dict(state["model_data"])
         self.rollout_len = int(state["rollout_len"])
-        self.counters = dict(state["counters"])
+        self.counters = {k: state["counters"].get(k) for k in self.counters}
+        self.counters["model_trainings"] = int(self.counters["model_trainings"] or 0)
 
 
 def _unit_box(action_dim: int, device):
@@ -319,6 +313,6 @@ def build_agent(cfg, env, device) -> Mbpo:
     obs_dim, action_dim, scale = check_env(env)
     env_name = str(cfg_get(cfg_get(cfg, "env", {}), "name", ""))
     p = presets.resolve(cfg_get(cfg, "algo"), env_name)
-    if not math.isfinite(float(p["update_ratio"])) or float(p["update_ratio"]) <= 0:
-        raise ValueError(f"mbpo update_ratio must be > 0, got {p['update_ratio']}")
+    if not math.isfinite(float(p.update_ratio)) or float(p.update_ratio) <= 0:
+        raise ValueError(f"mbpo update_ratio must be > 0, got {p.update_ratio}")
     return Mbpo(p, obs_dim=obs_dim, action_dim=action_dim, scale_actions=scale, device=device)

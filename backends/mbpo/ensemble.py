@@ -35,6 +35,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from dreamsmooth.backends.common.metrics import MODEL_LOSS, REWARD_LOSS
+
 
 class EnsembleLinear(nn.Module):
     """``E`` independent linear layers applied to ``[E, N, in]`` in one batched matmul."""
@@ -112,6 +114,7 @@ class GaussianEnsemble(nn.Module):
         nll = ((mean - yn) ** 2) * torch.exp(-logvar) + logvar
         if self.nll_beta > 0.0:
             nll = nll * torch.exp(self.nll_beta * logvar).detach()
+        self.last_reward_nll = nll[..., 0].detach().mean()  # output 0 is the reward: its term, per member
         nll = nll.mean(dim=(1, 2)).sum()
         decay = sum(d * 0.5 * (layer.weight ** 2).sum() for d, layer in zip(self.weight_decay, self.layers))
         bounds = 0.01 * (self.max_logvar.sum() - self.min_logvar.sum())
@@ -140,8 +143,10 @@ class GaussianEnsemble(nn.Module):
             max_holdout: int = 5000, max_epochs: int | None = None, patience: int = 5,
             improvement: float = 0.01) -> dict[str, float]:
         """Train on ``x [N, in]``, ``y [N, out]`` with early stopping on a held-out split; sets
-        the elites. Returns ``model/train_loss`` (last epoch's mean NLL per member),
-        ``model/holdout_loss`` (elites' mean held-out MSE) and ``model/epochs``."""
+        the elites. Returns ``model_loss`` (the last epoch's mean loss per member: NLL, weight decay
+        and log-variance bounds), ``reward_loss`` (the last epoch's mean of the reward output's NLL
+        term per member, standardised units), ``model/holdout_loss`` (elites' mean held-out MSE)
+        and ``model/epochs``."""
         n = x.shape[0]
         perm = torch.randperm(n, device=x.device)
         n_hold = min(int(n * holdout_ratio), int(max_holdout)) if n >= 2 else 0
@@ -153,12 +158,12 @@ class GaussianEnsemble(nn.Module):
         xh, yh = x[hold], y[hold]
         best = self.member_mse(xh, yh).clone()
         snapshot = [p.detach().clone() for p in self._member_params()]
-        since, epoch, train_loss = 0, 0, float("nan")
+        since, epoch, train_loss, reward_loss = 0, 0, float("nan"), float("nan")
         n_train = train.numel()
         batch_size = max(1, min(int(batch_size), n_train))
         while max_epochs is None or epoch < int(max_epochs):
             order = train[torch.argsort(torch.rand(self.ensemble_size, n_train, device=x.device), dim=1)]
-            total, batches = 0.0, 0
+            total, reward_total, batches = 0.0, 0.0, 0
             for start in range(0, n_train, batch_size):
                 idx = order[:, start:start + batch_size]
                 loss = self.loss(xn[idx], yn[idx])
@@ -166,7 +171,9 @@ class GaussianEnsemble(nn.Module):
                 loss.backward()
                 self.optimizer.step()
                 total, batches = total + float(loss.detach()), batches + 1
+                reward_total += float(self.last_reward_nll)
             train_loss = total / max(batches, 1) / self.ensemble_size
+            reward_loss = reward_total / max(batches, 1)
             epoch += 1
             cur = self.member_mse(xh, yh)
             better = (best - cur) / best.clamp_min(1e-12) > improvement
@@ -184,8 +191,8 @@ class GaussianEnsemble(nn.Module):
             for saved, p in zip(snapshot, self._member_params()):
                 p.copy_(saved)
         losses = self.select_elites(xh, yh)
-        return {"model/train_loss": train_loss, "model/holdout_loss": float(losses[self.elites].mean()),
-                "model/epochs": float(epoch)}
+        return {MODEL_LOSS: train_loss, REWARD_LOSS: reward_loss,
+                "model/holdout_loss": float(losses[self.elites].mean()), "model/epochs": float(epoch)}
 
     def _member_params(self) -> list[torch.Tensor]:
         """The per-member parameters (first dim ``E``); the shared log-variance bounds are not snapshotted."""

@@ -37,9 +37,10 @@ preset's value".
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
-from dreamsmooth.backends.common.config import preset_with_overrides
+from dreamsmooth.backends.common.config import Settings, preset_with_overrides
 
 #: DreamSmooth Table 3: env family -> (layer size = SAC width, prediction head size = model width)
 TABLE3 = {"hand": (512, 400), "robodesk": (512, 400), "dmc": (256, 200)}
@@ -84,7 +85,56 @@ def family(env_name: str) -> str:
     return DEFAULT_FAMILY
 
 
-def resolve(algo_cfg: Any, env_name: str = "") -> dict[str, Any]:
+@dataclass(frozen=True)
+class MbpoConfig(Settings):
+    """The resolved MBPO settings (:func:`resolve`): every key of a preset, the Table 3 widths and
+    the demonstration counts filled in for the env's family; ``preset`` is the preset's name. The
+    values live in :data:`PRESETS` only."""
+
+    # dynamics model
+    ensemble_size: int
+    num_elites: int
+    model_hidden: int
+    model_layers: int
+    model_lr: float
+    model_weight_decay: list | float  # one value, or one per layer (model_layers + 1)
+    model_batch_size: int
+    holdout_ratio: float
+    max_holdout: int
+    model_patience: int
+    max_model_epochs: int | None  # None: until model_patience epochs without improvement
+    model_nll_beta: float
+    model_train_every: int
+    # model rollouts
+    rollout_batch_size: int
+    rollout_schedule: list  # [min_epoch, max_epoch, min_length, max_length]
+    epoch_length: int
+    model_retain_epochs: int
+    real_ratio: float
+    deterministic_rollouts: bool
+    # SAC
+    sac_hidden: int
+    sac_layers: int
+    lr: float
+    batch_size: int
+    gamma: float
+    tau: float
+    target_entropy: float | str  # "auto": -dim(A)
+    alpha_init: float
+    update_ratio: float
+    # data and loop
+    learning_starts: int
+    buffer_size: int
+    collect_steps: int
+    num_envs: int
+    # demonstrations
+    demos: str | None
+    num_demos: int | None
+    pretrain_steps: int
+    preset: str
+
+
+def resolve(algo_cfg: Any, env_name: str = "") -> MbpoConfig:
     """Preset values overridden by non-null keys of ``algo_cfg``; Table 3 widths filled in."""
     preset, p = preset_with_overrides(PRESETS, algo_cfg, "mbpo")
     sac_width, model_width = TABLE3[family(env_name)]
@@ -111,4 +161,4 @@ def resolve(algo_cfg: Any, env_name: str = "") -> dict[str, Any]:
     wd = p["model_weight_decay"]
     p["model_weight_decay"] = [float(v) for v in wd] if isinstance(wd, (list, tuple)) or hasattr(wd, "__iter__") else float(wd)
     p["preset"] = preset
-    return p
+    return MbpoConfig(**p)

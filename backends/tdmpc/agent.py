@@ -7,8 +7,8 @@ with :class:`~.planner.TdMpcPlanner`; the agent's state per env is the warm-star
 the first stack its older frames), sampled by prioritised replay; :meth:`priorities` hands the new
 priorities back to the loop. Reward diagnostics: ``R(h(o_t), a_t)`` along the episode.
 
-Schedules count agent steps: ``learning_starts`` (the seed steps, where the loop acts randomly)
-plus the steps this agent has acted with exploration since (checkpointed).
+Schedules (planning horizon, exploration std) read the loop's clock (``bind_clock``): agent steps
+taken so far, the seed steps of random actions included; an agent outside a loop stands at step 0.
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ import torch
 from tensordict import TensorDictBase
 
 from dreamsmooth.backends.common.actions import needs_unit_scaling, unit_action_env
-from dreamsmooth.backends.common.agent import PRIORITY_WEIGHT, PrioritizedReplay, TrainSpec
+from dreamsmooth.backends.common.agent import PRIORITY_WEIGHT, Clock, PrioritizedReplay, TrainSpec
 from dreamsmooth.backends.common.config import cfg_get
-from dreamsmooth.backends.tdmpc2.environment import episode_length, observation_info
+from dreamsmooth.backends.common.env_info import episode_length, observation_info
 
 from . import presets
 from .frames import stack_frames, step_stack
@@ -32,41 +32,45 @@ from .schedules import Linear, planning_horizon
 class TdMpc:
     """TD-MPC (Hansen, Wang, Su 2022) with the settings ``p`` of :func:`.presets.resolve`."""
 
-    def __init__(self, p: dict, *, pixels: bool, obs_dim: int | None, action_dim: int, scale_actions: bool, device):
+    def __init__(self, p: presets.TdMpcConfig, *, pixels: bool, obs_dim: int | None, action_dim: int, scale_actions: bool, device):
         self.p, self.pixels, self.device = p, pixels, torch.device(device)
         self.action_dim, self.scale_actions = int(action_dim), scale_actions
         self.obs_key = "pixels" if pixels else "observation"
-        self.k = int(p["frame_stack"]) if pixels else 1
-        self.model = TOLD(obs_dim=obs_dim, pixels=pixels, action_dim=action_dim, latent_dim=p["latent_dim"],
-                          enc_dim=p["enc_dim"], mlp_dim=p["mlp_dim"], num_channels=p["num_channels"],
+        self.k = int(p.frame_stack) if pixels else 1
+        self.model = TOLD(obs_dim=obs_dim, pixels=pixels, action_dim=action_dim, latent_dim=p.latent_dim,
+                          enc_dim=p.enc_dim, mlp_dim=p.mlp_dim, num_channels=p.num_channels,
                           frame_stack=self.k).to(self.device).eval()
         self.planner = TdMpcPlanner(
-            self.model, action_dim=action_dim, discount=p["discount"], policy_std=p["min_std"],
-            num_samples=p["num_samples"], num_elites=p["num_elites"], num_pi_trajs=p["num_pi_trajs"],
-            iterations=p["iterations"], temperature=p["temperature"], momentum=p["momentum"], max_std=p["max_std"])
+            self.model, action_dim=action_dim, discount=p.discount, policy_std=p.min_std,
+            num_samples=p.num_samples, num_elites=p.num_elites, num_pi_trajs=p.num_pi_trajs,
+            iterations=p.iterations, temperature=p.temperature, momentum=p.momentum, max_std=p.max_std)
         self.learner = TdMpcLearner(
-            self.model, horizon=p["horizon"], discount=p["discount"], rho=p["rho"],
-            consistency_coef=p["consistency_coef"], reward_coef=p["reward_coef"], value_coef=p["value_coef"],
-            lr=p["lr"], grad_clip_norm=p["grad_clip_norm"], tau=p["tau"], update_freq=p["update_freq"],
-            policy_std=p["min_std"], shift_pad=p["shift_pad"] if pixels else 0)
-        self.horizon_schedule = Linear.parse(p["horizon_schedule"])
-        self.std_schedule = Linear.parse(p["std_schedule"])
-        per = PrioritizedReplay(p["per_alpha"], p["per_beta"], p["per_eps"]) if p["per"] else None
+            self.model, horizon=p.horizon, discount=p.discount, rho=p.rho,
+            consistency_coef=p.consistency_coef, reward_coef=p.reward_coef, value_coef=p.value_coef,
+            lr=p.lr, grad_clip_norm=p.grad_clip_norm, tau=p.tau, update_freq=p.update_freq,
+            policy_std=p.min_std, shift_pad=p.shift_pad if pixels else 0)
+        self.horizon_schedule = Linear.parse(p.horizon_schedule)
+        self.std_schedule = Linear.parse(p.std_schedule)
+        per = PrioritizedReplay(p.per_alpha, p.per_beta, p.per_eps) if p.per else None
         self.spec = TrainSpec(
-            capacity=int(p["buffer_size"]), batch_size=int(p["batch_size"]), length=int(p["horizon"]) + self.k - 1,
-            across_episodes=False, obs_keys=(self.obs_key,), learning_starts=int(p["seed_steps"]),
-            update_ratio=float(p["update_ratio"]), pretrain_updates=int(p["pretrain_updates"]),
-            collect_steps=int(p["collect_steps"]), num_envs=int(p["num_envs"]), prioritized=per)
-        self.acted = 0  # agent steps acted with exploration (after the seed steps)
+            capacity=int(p.buffer_size), batch_size=int(p.batch_size), length=int(p.horizon) + self.k - 1,
+            across_episodes=False, obs_keys=(self.obs_key,), learning_starts=int(p.seed_steps),
+            update_ratio=float(p.update_ratio), pretrain_updates=int(p.pretrain_updates),
+            collect_steps=int(p.collect_steps), num_envs=int(p.num_envs), prioritized=per)
+        self.clock: Clock = Clock()  # the loop's, once bound (bind_clock)
 
     # ------------------------------------------------------------------ schedules
+    def bind_clock(self, clock: Clock) -> None:
+        """The loop's read-only clock: the schedules' agent steps."""
+        self.clock = clock
+
     @property
     def step(self) -> int:
-        """Agent steps for the schedules: the seed steps plus the exploring steps since."""
-        return int(self.spec.learning_starts) + self.acted
+        """Agent steps for the schedules (the loop's clock)."""
+        return self.clock.agent_steps
 
     def plan_horizon(self) -> int:
-        return planning_horizon(self.horizon_schedule, self.p["horizon"], self.step)
+        return planning_horizon(self.horizon_schedule, self.p.horizon, self.step)
 
     def plan_min_std(self) -> float:
         return self.std_schedule(self.step)
@@ -90,8 +94,6 @@ class TdMpc:
         horizon = self.plan_horizon()
         action, mean, self._last_stats = self.planner.plan(z, resize_mean(mean, horizon), is_init, explore,
                                                            horizon, self.plan_min_std())
-        if explore:
-            self.acted += int(z.shape[0])
         return action, (mean, history)
 
     def stats(self) -> dict[str, float]:
@@ -103,7 +105,7 @@ class TdMpc:
     def _windows(self, batch: TensorDictBase):
         """``[B, horizon + k - 1]`` steps -> observations ``[B, H+1, ...]`` (stacked), actions
         ``[B, H, A]``, rewards and terminations ``[B, H, 1]`` (the last ``H`` steps)."""
-        k, H = self.k, int(self.p["horizon"])
+        k, H = self.k, int(self.p.horizon)
         obs, nxt = batch.get(self.obs_key), batch.get(("next", self.obs_key))
         frames = torch.cat([obs, nxt[:, -1:]], dim=1)  # [B, L + 1, ...]
         if self.pixels:
@@ -142,13 +144,12 @@ class TdMpc:
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
-        return {"model": self.model.state_dict(), "learner": self.learner.state_dict(), "acted": self.acted,
-                "params": dict(self.p)}
+        return {"model": self.model.state_dict(), "learner": self.learner.state_dict(),
+                "params": self.p.as_dict()}
 
     def load_state_dict(self, state: dict) -> None:
         self.model.load_state_dict(state["model"])
         self.learner.load_state_dict(state["learner"])
-        self.acted = int(state["acted"])
 
 
 def build_agent(cfg, env, device) -> TdMpc:

@@ -27,7 +27,8 @@ import copy
 import torch
 import torch.nn.functional as F
 
-from dreamsmooth.backends.tdmpc2.model import ShiftAug
+from dreamsmooth.backends.common.metrics import ACTOR_LOSS, CRITIC_LOSS, MODEL_LOSS, REWARD_LOSS
+from dreamsmooth.backends.common.augment import ShiftAug
 
 from .model import TOLD
 
@@ -83,8 +84,8 @@ class TdMpcLearner:
         total = (self.coef["consistency"] * consistency.clamp(max=1e4) + self.coef["reward"] * reward_loss.clamp(max=1e4)
                  + self.coef["value"] * value_loss.clamp(max=1e4)).squeeze(-1)  # [B]
         loss = (total * weight).mean() / H  # the reference scales the gradient by 1/H
-        d = {"consistency": consistency, "reward": reward_loss, "value": value_loss, "total": total}
-        terms = {f"loss_{k}": float(v.detach().mean()) for k, v in d.items()}
+        d = {"loss_consistency": consistency, REWARD_LOSS: reward_loss, CRITIC_LOSS: value_loss, MODEL_LOSS: total}
+        terms = {k: float(v.detach().mean()) for k, v in d.items()}  # the shared names: common/metrics.py
         terms["loss_weighted"] = float((total.detach() * weight).mean())
         return loss, zs, priority.clamp(max=1e4).squeeze(-1), terms
 
@@ -115,7 +116,7 @@ class TdMpcLearner:
         finally:
             for p in q_params:
                 p.requires_grad_(True)
-        out["loss_pi"] = float(pi_loss.detach())
+        out[ACTOR_LOSS] = float(pi_loss.detach())
 
         if self.updates % self.update_freq == 0:
             with torch.no_grad():

@@ -9,9 +9,10 @@ values are chosen by the observation kind. Any key can be overridden from the Hy
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
-from dreamsmooth.backends.common.config import preset_with_overrides
+from dreamsmooth.backends.common.config import Settings, preset_with_overrides
 
 PAPER: dict[str, Any] = dict(
     # architecture
@@ -69,7 +70,59 @@ PRESETS: dict[str, dict[str, Any]] = {
 BY_KIND = ("frame_stack", "iterations", "batch_size", "lr")
 
 
-def resolve(algo_cfg: Any, pixels: bool, episode_length: int | None) -> dict[str, Any]:
+
+
+@dataclass(frozen=True)
+class TdMpcConfig(Settings):
+    """The resolved TD-MPC settings (:func:`resolve`): every key of a preset, the ``{state, pixels}``
+    values (:data:`BY_KIND`) picked for the observation kind, ``pretrain_updates`` and
+    ``collect_steps`` filled in, the schedules as ``[init, final, duration]`` floats; ``preset`` is
+    the preset's name. The values and their sources live in :data:`PAPER` / :data:`PRESETS` only."""
+
+    # architecture
+    latent_dim: int
+    enc_dim: int
+    mlp_dim: int
+    num_channels: int
+    frame_stack: int
+    shift_pad: int
+    # planning
+    horizon: int
+    horizon_schedule: list
+    std_schedule: list
+    min_std: float
+    max_std: float
+    iterations: int
+    num_samples: int
+    num_elites: int
+    num_pi_trajs: int
+    temperature: float
+    momentum: float
+    # learning
+    batch_size: int
+    lr: float
+    reward_coef: float
+    value_coef: float
+    consistency_coef: float
+    rho: float
+    grad_clip_norm: float
+    tau: float
+    update_freq: int
+    discount: float
+    per: bool
+    per_alpha: float
+    per_beta: float
+    per_eps: float
+    buffer_size: int
+    seed_steps: int
+    pretrain_updates: int
+    update_ratio: float
+    collect_steps: int
+    num_envs: int
+    preset: str
+
+
+def resolve(algo_cfg: Any, pixels: bool, episode_length: int | None) -> TdMpcConfig:
     """The preset ``algo_cfg.preset`` with ``algo_cfg``'s non-null keys; per-kind values picked,
     derived values filled in, every value checked."""
     preset, p = preset_with_overrides(PRESETS, algo_cfg, "tdmpc")
@@ -103,4 +156,4 @@ def resolve(algo_cfg: Any, pixels: bool, episode_length: int | None) -> dict[str
     if p["per"] and p["num_envs"] != 1:
         raise ValueError(f"prioritized replay (algo.per=true) needs algo.num_envs=1, got {p['num_envs']}")
     p["preset"] = preset
-    return p
+    return TdMpcConfig(**p)

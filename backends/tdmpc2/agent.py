@@ -19,9 +19,9 @@ from torchrl.modules.models.tdmpc2 import symlog_two_hot_decode
 from dreamsmooth.backends.common.actions import needs_unit_scaling, unit_action_env
 from dreamsmooth.backends.common.agent import TrainSpec
 from dreamsmooth.backends.common.config import cfg_get
+from dreamsmooth.backends.common.env_info import episode_length, observation_info
 
 from . import presets
-from .environment import episode_length, observation_info
 from .learner import TdMpc2Learner
 from .model import PIXELS_FLAT_KEY, build_networks
 from .planner import BatchedTdMpc2Planner
@@ -43,37 +43,37 @@ def prepare_sample(sample: TensorDictBase, pixels: bool) -> TensorDictBase:
 class TdMpc2:
     """TD-MPC2 (Hansen, Su, Wang 2024) with the settings ``p`` of :func:`.presets.resolve`."""
 
-    def __init__(self, p: dict, *, pixels: bool, obs_dim: int | None, action_dim: int, scale_actions: bool, device):
+    def __init__(self, p: presets.TdMpc2Config, *, pixels: bool, obs_dim: int | None, action_dim: int, scale_actions: bool, device):
         self.p, self.pixels, self.device = p, pixels, torch.device(device)
         self.action_dim, self.scale_actions = action_dim, scale_actions
         self.obs_key = "pixels" if pixels else "observation"
         self.nets = build_networks(
             pixels=pixels, obs_dim=obs_dim, action_dim=action_dim,
-            latent_dim=p["latent_dim"], mlp_dim=p["mlp_dim"], enc_dim=p["enc_dim"],
-            num_enc_layers=p["num_enc_layers"], num_channels=p["num_channels"], num_q=p["num_q"],
-            num_bins=p["num_bins"], vmin=p["vmin"], vmax=p["vmax"], dropout=p["dropout"],
-            simnorm_dim=p["simnorm_dim"], log_std_min=p["log_std_min"],
-            log_std_max=p["log_std_max"], episodic=bool(p["episodic"]))
+            latent_dim=p.latent_dim, mlp_dim=p.mlp_dim, enc_dim=p.enc_dim,
+            num_enc_layers=p.num_enc_layers, num_channels=p.num_channels, num_q=p.num_q,
+            num_bins=p.num_bins, vmin=p.vmin, vmax=p.vmax, dropout=p.dropout,
+            simnorm_dim=p.simnorm_dim, log_std_min=p.log_std_min,
+            log_std_max=p.log_std_max, episodic=bool(p.episodic))
         for m in self.nets.modules().values():
             m.to(self.device)
         self.planner = BatchedTdMpc2Planner(
             self.nets.world_model, self.nets.policy_prior, self.nets.q_ensemble,
-            termination=self.nets.termination, horizon=p["horizon"], discount=p["discount"],
-            num_samples=p["num_samples"], num_elites=p["num_elites"],
-            num_pi_trajs=p["num_pi_trajs"],
-            iterations=presets.planner_iterations_arg(p, action_dim), min_std=p["min_std"],
-            max_std=p["max_std"], temperature=p["temperature"], action_dim=action_dim)
+            termination=self.nets.termination, horizon=p.horizon, discount=p.discount,
+            num_samples=p.num_samples, num_elites=p.num_elites,
+            num_pi_trajs=p.num_pi_trajs,
+            iterations=presets.planner_iterations_arg(p, action_dim), min_std=p.min_std,
+            max_std=p.max_std, temperature=p.temperature, action_dim=action_dim)
         self.learner = TdMpc2Learner(
-            self.nets, horizon=p["horizon"], discount=p["discount"], rho=p["rho"],
-            consistency_coef=p["consistency_coef"], reward_coef=p["reward_coef"],
-            value_coef=p["value_coef"], entropy_coef=p["entropy_coef"],
-            termination_coef=p["termination_coef"], lr=p["lr"], enc_lr_scale=p["enc_lr_scale"],
-            grad_clip_norm=p["grad_clip_norm"], tau=p["tau"])
+            self.nets, horizon=p.horizon, discount=p.discount, rho=p.rho,
+            consistency_coef=p.consistency_coef, reward_coef=p.reward_coef,
+            value_coef=p.value_coef, entropy_coef=p.entropy_coef,
+            termination_coef=p.termination_coef, lr=p.lr, enc_lr_scale=p.enc_lr_scale,
+            grad_clip_norm=p.grad_clip_norm, tau=p.tau)
         self.spec = TrainSpec(
-            capacity=int(p["buffer_size"]), batch_size=int(p["batch_size"]), length=int(p["horizon"]),
-            across_episodes=False, obs_keys=(self.obs_key,), learning_starts=int(p["seed_steps"]),
-            update_ratio=float(p["update_ratio"]), pretrain_updates=int(p["pretrain_updates"]),
-            collect_steps=int(p["collect_steps"]), num_envs=int(p["num_envs"]))
+            capacity=int(p.buffer_size), batch_size=int(p.batch_size), length=int(p.horizon),
+            across_episodes=False, obs_keys=(self.obs_key,), learning_starts=int(p.seed_steps),
+            update_ratio=float(p.update_ratio), pretrain_updates=int(p.pretrain_updates),
+            collect_steps=int(p.collect_steps), num_envs=int(p.num_envs))
 
     # ------------------------------------------------------------------ acting
     def wrap_env(self, env):
@@ -121,7 +121,7 @@ class TdMpc2:
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
         return {"nets": {k: m.state_dict() for k, m in self.nets.modules().items()},
-                "learner": self.learner.state_dict(), "params": dict(self.p)}
+                "learner": self.learner.state_dict(), "params": self.p.as_dict()}
 
     def load_state_dict(self, state: dict) -> None:
         for k, m in self.nets.modules().items():

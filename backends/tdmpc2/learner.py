@@ -21,6 +21,9 @@ Ours, not torchrl's (tested in ``tests/test_tdmpc2_loss.py``):
 * :class:`EpisodicTdMpc2Loss` adds the reference's optional termination loss
   (``termination_coef * BCE(termination(z_{t+1}), terminated_t)`` on the rolled-out latents),
   which torchrl's loss does not have.
+* Metric names: the stepper's ``loss_model`` / ``loss_actor`` are logged as ``model_loss`` /
+  ``actor_loss``, and the reward and value losses without their coefficients as ``reward_loss`` /
+  ``critic_loss`` (:class:`RecordingTdMpc2Loss`; the shared names of common/metrics.py).
 """
 
 from __future__ import annotations
@@ -33,10 +36,29 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.objectives import TdMpc2Loss
 from torchrl.trainers.algorithms.tdmpc2 import TdMpc2OptimizationStepper
 
+from dreamsmooth.backends.common.metrics import ACTOR_LOSS, CRITIC_LOSS, MODEL_LOSS, REWARD_LOSS
+from dreamsmooth.backends.common.torchrl_private import loss_sequence_tensors
+
 from .model import Networks
 
+#: torchrl's stepper output -> the shared names (common/metrics.py); its ``loss_reward`` and
+#: ``loss_value`` (multiplied by their coefficients) are replaced by the unweighted terms
+RENAMED = {"loss_model": MODEL_LOSS, "loss_actor": ACTOR_LOSS}
 
-class EpisodicTdMpc2Loss(TdMpc2Loss):
+
+class RecordingTdMpc2Loss(TdMpc2Loss):
+    """TdMpc2Loss that keeps the last model loss's reward and value terms without their coefficients
+    (``last_terms``: ``{"reward": float, "value": float}``)."""
+
+    last_terms: dict[str, float] | None = None
+
+    def model_loss(self, sample: TensorDictBase):
+        total, meta = super().model_loss(sample)
+        self.last_terms = {k: float(meta.get(f"loss_{k}").detach()) for k in ("reward", "value")}
+        return total, meta
+
+
+class EpisodicTdMpc2Loss(RecordingTdMpc2Loss):
     """TdMpc2Loss plus the reference's termination-prediction loss (``cfg.episodic``)."""
 
     def __init__(self, *args, termination, termination_coef: float = 1.0, **kwargs):
@@ -51,7 +73,7 @@ class EpisodicTdMpc2Loss(TdMpc2Loss):
 
     def model_loss(self, sample: TensorDictBase):
         total, meta = super().model_loss(sample)
-        _, _, _, _, terminated = self._sequence_tensors(sample)
+        _, _, _, _, terminated = loss_sequence_tensors(self, sample)
         z_next = self._rollout_latents[..., 1:, :]
         self._rollout_latents = None
         td = TensorDict({"latent": z_next}, batch_size=z_next.shape[:-1])
@@ -78,7 +100,7 @@ class TdMpc2Learner:
                                            termination=nets.termination,
                                            termination_coef=termination_coef, **common)
         else:
-            self.loss = TdMpc2Loss(nets.world_model, nets.policy_prior, nets.q_ensemble, **common)
+            self.loss = RecordingTdMpc2Loss(nets.world_model, nets.policy_prior, nets.q_ensemble, **common)
         wm = nets.world_model
         groups = [
             {"params": list(wm.encoder.parameters()), "lr": lr * enc_lr_scale},
@@ -103,7 +125,9 @@ class TdMpc2Learner:
 
     def update(self, batch: TensorDictBase) -> dict[str, float]:
         out = self.stepper.step(self._trainer_view, batch)
-        metrics = {k: float(v) for k, v in out.items() if v.numel() == 1}
+        metrics = {RENAMED.get(k, k): float(v) for k, v in out.items()
+                   if v.numel() == 1 and k not in ("loss_reward", "loss_value")}
+        metrics[REWARD_LOSS], metrics[CRITIC_LOSS] = self.loss.last_terms["reward"], self.loss.last_terms["value"]
         if isinstance(self.loss, EpisodicTdMpc2Loss):
             metrics["loss_termination"] = self.loss.termination_coef * self.loss.last_termination_loss
         return metrics

@@ -22,9 +22,10 @@ means "use the preset's value". ``iterations`` may be a single int or ``{state: 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
-from dreamsmooth.backends.common.config import preset_with_overrides
+from dreamsmooth.backends.common.config import Settings, preset_with_overrides
 
 _COMMON: dict[str, Any] = dict(
     # architecture
@@ -62,7 +63,65 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
 }
 
-def resolve(algo_cfg: Any, pixels: bool, episode_length: int | None) -> dict[str, Any]:
+
+@dataclass(frozen=True)
+class TdMpc2Config(Settings):
+    """The resolved TD-MPC2 settings (:func:`resolve`): every key of a preset, with ``iterations``
+    picked for the observation kind and ``seed_steps``, ``pretrain_updates`` and ``discount`` filled
+    in; ``preset`` is the preset's name. The values live in :data:`PRESETS` only."""
+
+    # architecture
+    latent_dim: int
+    mlp_dim: int
+    enc_dim: int
+    num_enc_layers: int
+    num_channels: int
+    num_q: int
+    dropout: float
+    simnorm_dim: int
+    num_bins: int
+    vmin: float
+    vmax: float
+    log_std_min: float
+    log_std_max: float
+    # planning
+    horizon: int
+    num_samples: int
+    num_elites: int
+    num_pi_trajs: int
+    iterations: int
+    min_std: float
+    max_std: float
+    temperature: float
+    # optimisation
+    batch_size: int
+    lr: float
+    enc_lr_scale: float
+    grad_clip_norm: float
+    tau: float
+    rho: float
+    consistency_coef: float
+    reward_coef: float
+    value_coef: float
+    termination_coef: float
+    entropy_coef: float
+    discount: float  # null in a preset: the reference heuristic from the episode length
+    discount_denom: float
+    discount_min: float
+    discount_max: float
+    # data
+    buffer_size: int
+    seed_steps: int  # null in a preset: max(1000, 5 * episode length)
+    pretrain_updates: int  # null in a preset: seed_steps
+    update_ratio: float
+    collect_steps: int
+    episodic: bool
+    large_action_extra_iterations: bool
+    num_envs: int
+    preset: str
+
+
+def resolve(algo_cfg: Any, pixels: bool, episode_length: int | None) -> TdMpc2Config:
     """Preset values overridden by non-null keys of ``algo_cfg``; derived values filled in."""
     preset, p = preset_with_overrides(PRESETS, algo_cfg, "tdmpc2")
     it = p["iterations"]
@@ -79,14 +138,14 @@ def resolve(algo_cfg: Any, pixels: bool, episode_length: int | None) -> dict[str
         p["discount"] = discount_from_episode_length(
             episode_length, p["discount_denom"], p["discount_min"], p["discount_max"])
     p["preset"] = preset
-    return p
+    return TdMpc2Config(**p)
 
 
-def planner_iterations_arg(p: dict[str, Any], action_dim: int) -> int:
+def planner_iterations_arg(p: TdMpc2Config, action_dim: int) -> int:
     """The ``iterations`` to give torchrl's planner, which adds 2 itself for ``action_dim >= 20``,
-    so that it runs ``p["iterations"]`` (+2 only with ``large_action_extra_iterations``)."""
-    if action_dim >= 20 and not p["large_action_extra_iterations"]:
-        if p["iterations"] <= 2:
+    so that it runs ``p.iterations`` (+2 only with ``large_action_extra_iterations``)."""
+    if action_dim >= 20 and not p.large_action_extra_iterations:
+        if p.iterations <= 2:
             raise ValueError("iterations must exceed 2 to cancel the large-action bonus")
-        return int(p["iterations"]) - 2
-    return int(p["iterations"])
+        return int(p.iterations) - 2
+    return int(p.iterations)
