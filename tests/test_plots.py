@@ -163,7 +163,7 @@ def test_ball_in_cup_starts_tells_a_start_in_the_cup_from_a_catch(tmp_path, caps
     12 (a catch), episode 2 from step 3 (in the cup before --early 10), episode 3 never."""
     import importlib.util
 
-    path = BENCH / "results" / "cpu_learning_sweeps" / "ball_in_cup_starts.py"
+    path = BENCH / "investigations" / "ball_in_cup_starts.py"
     spec = importlib.util.spec_from_file_location("ball_in_cup_starts", path)
     starts = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(starts)

@@ -6,7 +6,7 @@
 #
 # Env overrides: STEPS (policy steps per run, our `steps`; 20000 = 40000 env frames), SEEDS ("0 1 2"),
 # TASKS ("cartpole_balance cartpole_swingup"), CORES ("1": all runs one after another on core 1;
-# "0 1": two queues, one per core), VENV (/work/refvenv), OUT (benchmarks/results/dreamer_reference),
+# "0 1": two queues, one per core), VENV (refvenv), OUT (benchmarks/results/dreamer_reference),
 # EXTRA (more reference flags, e.g. "--run.train_ratio 128").
 # Each run writes OUT/<task>/seed<N>/{eval.csv,train.csv,timing.json,config.yaml,metrics.jsonl,run.log}
 # (task in our spelling: cartpole-balance). A run whose timing.json exists is skipped (rerun-safe).
@@ -16,7 +16,7 @@ STEPS=${STEPS:-20000}
 SEEDS=${SEEDS:-"0 1 2"}
 TASKS=${TASKS:-"cartpole_balance cartpole_swingup"}
 CORES=${CORES:-"1"}
-VENV=${VENV:-/work/refvenv}
+VENV=${VENV:-refvenv}
 OUT=${OUT:-benchmarks/results/dreamer_reference}
 EXTRA=${EXTRA:-}
 export XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"

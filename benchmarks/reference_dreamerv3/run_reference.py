@@ -1,8 +1,8 @@
 """Run the reference DreamerV3 (danijar/dreamerv3 1.5.0, JAX) on proprio DMC with our tiny-matched config.
 
-Runs in its own venv (/work/refvenv, see setup_refvenv.sh), not the project's:
+Runs in its own venv (refvenv, see setup_refvenv.sh), not the project's:
 
-    /work/refvenv/bin/python benchmarks/reference_dreamerv3/run_reference.py \
+    refvenv/bin/python benchmarks/reference_dreamerv3/run_reference.py \
         --task cartpole_balance --seed 0 --out benchmarks/results/dreamer_reference/cartpole-balance/seed0
 
 Config: the reference's ``defaults`` + ``dmc_proprio`` blocks, then ``tiny`` from tiny.yaml, then any

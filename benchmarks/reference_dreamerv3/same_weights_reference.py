@@ -2,7 +2,7 @@
 trained for ``--updates`` updates on fixed batches of real DMC data, with every random draw replaced
 by its mode, so that the run is deterministic and ours can repeat it from the same weights.
 
-    /work/refvenv/bin/python benchmarks/reference_dreamerv3/same_weights_reference.py \
+    refvenv/bin/python benchmarks/reference_dreamerv3/same_weights_reference.py \
         --task cartpole_swingup --out benchmarks/results/dreamer_vs_reference/same_weights/reference
 
 Writes to ``--out``:

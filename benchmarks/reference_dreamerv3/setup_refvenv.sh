@@ -1,14 +1,14 @@
 #!/usr/bin/env bash
 # Build the reference DreamerV3 venv (danijar/dreamerv3 1.5.0, JAX on the CPU) outside the project.
-# Usage: bash benchmarks/reference_dreamerv3/setup_refvenv.sh [/work/refvenv]
+# Usage: bash benchmarks/reference_dreamerv3/setup_refvenv.sh [refvenv]
 # Python 3.11.7 (pyenv). jaxlib < 0.4.13 is no longer on PyPI (oldest: 0.4.13, June 2023), so JAX is
 # pinned to 0.4.13 and the rest to versions of that time (newer scipy / ml_dtypes / ruamel.yaml break
 # jax 0.4.13 or the 1.5.0 code; see README.md). dreamerv3 is installed with --no-deps: its
 # requirements.txt asks for gym==0.19.0 (not needed for DMC, and its setup.py does not build with
 # current setuptools), crafter and tensorflow-cpu (only for the TensorBoard logger, not used here).
 set -euo pipefail
-VENV=${1:-/work/refvenv}
-PY=${PY:-/root/.pyenv/versions/3.11.7/bin/python}
+VENV=${1:-refvenv}
+PY=${PY:-python3.11}
 export PIP_NO_CACHE_DIR=1
 "$PY" -m venv "$VENV"
 "$VENV/bin/pip" install -q --upgrade pip

@@ -10,7 +10,7 @@ set -euo pipefail
 OUT=${1:-benchmarks/results/dreamer_speed/side_by_side_tiny}
 STEPS=${2:-3000}
 RATIO=${RATIO:-128}
-REFPY=${REFPY:-/work/refvenv/bin/python}
+REFPY=${REFPY:-refvenv/bin/python}
 mkdir -p "$OUT"
 export OMP_NUM_THREADS=1
 uptime > "$OUT/load_before.txt"

@@ -85,9 +85,9 @@ nice python benchmarks/reward_prediction.py -m algo=mbpo env=$ENV smooth=none,ga
 # Hand (state) with the best data this CPU has: the 64 complete episodes of the TD-MPC2 tiny hand run of
 # ../mbpo_hand_demos/README.md (19408 agent steps; 3 goals in all: episodes 42 (step 127), 47 (step 1)
 # and 58 (step 113) of the 64, so the 8 held-out episodes hold ONE event). The run dir is outside
-# the repository (/work/runs_mbpo/tdmpc2_hand: its replay is not committed); the command that
+# the repository (runs/tdmpc2_hand: its replay is not committed); the command that
 # makes it is in ../mbpo_hand_demos/README.md.
-HAND="data=/work/runs_mbpo/tdmpc2_hand episodes=64 heldout=8"
+HAND="data=runs/tdmpc2_hand episodes=64 heldout=8"
 nice python benchmarks/reward_prediction.py -m algo=tdmpc2 env=hand smooth=none,gaussian seed=0,1,2 $HAND \
     updates=2000 hydra.sweep.dir=$OUT/hand_tdmpc2run_tdmpc2 hydra.launcher.n_jobs=1
 nice python benchmarks/reward_prediction.py -m algo=mbpo env=hand smooth=none,gaussian seed=0,1,2 \

@@ -35,7 +35,7 @@ algo:
   buffer_size: null
   collect_steps: null
   num_envs: null
-  demos: /work/runs_mbpo/tdmpc2_hand
+  demos: runs/tdmpc2_hand
   num_demos: null
   pretrain_steps: null
 env:

@@ -1,9 +1,0 @@
-- smooth=gaussian
-- seed=2
-- +experiment=main-crafter-cpu
-- steps=6000
-- eval_every=1500
-- eval_episodes=2
-- logger=csv
-- progress=False
-- plot=False

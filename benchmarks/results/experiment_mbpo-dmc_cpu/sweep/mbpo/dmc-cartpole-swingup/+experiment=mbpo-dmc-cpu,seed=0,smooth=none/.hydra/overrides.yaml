@@ -1,5 +1,0 @@
-- env=dmc-cartpole-swingup
-- smooth=none
-- seed=0
-- +experiment=mbpo-dmc-cpu
-- progress=False

@@ -1,5 +1,0 @@
-- env=dmc-reacher-easy
-- smooth=gaussian
-- seed=0
-- +experiment=mbpo-dmc-cpu
-- progress=False

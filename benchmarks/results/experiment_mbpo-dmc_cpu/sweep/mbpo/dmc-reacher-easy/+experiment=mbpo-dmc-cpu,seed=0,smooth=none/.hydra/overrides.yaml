@@ -1,5 +1,0 @@
-- env=dmc-reacher-easy
-- smooth=none
-- seed=0
-- +experiment=mbpo-dmc-cpu
-- progress=False

@@ -1,8 +1,0 @@
-- algo=dreamer
-- env=crafter
-- smooth=gaussian
-- seed=0
-- episodes=16
-- heldout=4
-- updates=300
-- data_cache=runs/rp_cache

@@ -1,9 +1,0 @@
-- algo=dreamer
-- env=crafter
-- smooth=gaussian
-- seed=1
-- episodes=96
-- heldout=32
-- data_cache=runs/rp_cache
-- updates=3000
-- measure_at=[1000,2000]

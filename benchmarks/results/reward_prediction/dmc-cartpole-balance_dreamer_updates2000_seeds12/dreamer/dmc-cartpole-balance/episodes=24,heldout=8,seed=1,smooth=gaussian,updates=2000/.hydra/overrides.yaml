@@ -1,8 +1,0 @@
-- algo=dreamer
-- env=dmc-cartpole-balance
-- smooth=gaussian
-- seed=1
-- episodes=24
-- heldout=8
-- updates=2000
-- data_cache=runs/rp_cache

@@ -1,8 +1,0 @@
-- algo=mbpo
-- env=dmc-cartpole-balance_sparse
-- smooth=gaussian
-- seed=2
-- episodes=24
-- heldout=8
-- updates=300
-- data_cache=runs/rp_cache

@@ -1,8 +1,0 @@
-- algo=dreamer
-- env=dmc-cartpole-balance_sparse
-- smooth=gaussian
-- seed=0
-- episodes=24
-- heldout=8
-- updates=2000
-- data_cache=runs/rp_cache

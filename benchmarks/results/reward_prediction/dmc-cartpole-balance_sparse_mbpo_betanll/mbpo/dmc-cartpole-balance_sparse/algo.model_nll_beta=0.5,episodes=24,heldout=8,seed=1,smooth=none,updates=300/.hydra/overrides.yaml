@@ -1,9 +1,0 @@
-- algo=mbpo
-- env=dmc-cartpole-balance_sparse
-- smooth=none
-- seed=1
-- algo.model_nll_beta=0.5
-- episodes=24
-- heldout=8
-- updates=300
-- data_cache=runs/rp_cache

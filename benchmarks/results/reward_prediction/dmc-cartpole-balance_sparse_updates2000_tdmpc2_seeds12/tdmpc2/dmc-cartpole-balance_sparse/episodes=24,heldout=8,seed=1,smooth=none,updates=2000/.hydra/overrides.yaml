@@ -1,8 +1,0 @@
-- algo=tdmpc2
-- env=dmc-cartpole-balance_sparse
-- smooth=none
-- seed=1
-- episodes=24
-- heldout=8
-- data_cache=runs/rp_cache
-- updates=2000

@@ -1,8 +1,0 @@
-- algo=tdmpc2
-- env=dmc-cartpole-balance
-- smooth=none
-- seed=1
-- episodes=24
-- heldout=8
-- updates=2000
-- data_cache=runs/rp_cache

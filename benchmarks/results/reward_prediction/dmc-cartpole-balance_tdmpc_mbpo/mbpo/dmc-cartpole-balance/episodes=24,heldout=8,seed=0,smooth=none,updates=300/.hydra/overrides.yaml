@@ -1,8 +1,0 @@
-- algo=mbpo
-- env=dmc-cartpole-balance
-- smooth=none
-- seed=0
-- episodes=24
-- heldout=8
-- updates=300
-- data_cache=runs/rp_cache

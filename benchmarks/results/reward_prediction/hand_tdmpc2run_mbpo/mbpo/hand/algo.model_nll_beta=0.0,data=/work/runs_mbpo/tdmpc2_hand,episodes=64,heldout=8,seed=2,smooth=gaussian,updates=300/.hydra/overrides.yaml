@@ -1,9 +1,0 @@
-- algo=mbpo
-- env=hand
-- smooth=gaussian
-- seed=2
-- algo.model_nll_beta=0.0
-- data=/work/runs_mbpo/tdmpc2_hand
-- episodes=64
-- heldout=8
-- updates=300

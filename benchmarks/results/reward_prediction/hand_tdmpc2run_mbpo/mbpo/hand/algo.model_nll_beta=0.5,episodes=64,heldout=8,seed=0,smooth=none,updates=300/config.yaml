@@ -1,0 +1,59 @@
+algo:
+  name: mbpo
+  entry: dreamsmooth.backends.mbpo:train
+  preset: tiny
+  observations:
+  - observation
+  ensemble_size: null
+  num_elites: null
+  model_hidden: null
+  model_layers: null
+  model_lr: null
+  model_weight_decay: null
+  model_batch_size: null
+  holdout_ratio: null
+  max_holdout: null
+  model_patience: null
+  max_model_epochs: null
+  model_nll_beta: 0.5
+  model_train_every: null
+  rollout_batch_size: null
+  rollout_schedule: null
+  epoch_length: null
+  model_retain_epochs: null
+  real_ratio: null
+  deterministic_rollouts: null
+  sac_hidden: null
+  sac_layers: null
+  lr: null
+  batch_size: null
+  gamma: null
+  tau: null
+  target_entropy: null
+  alpha_init: null
+  update_ratio: null
+  learning_starts: null
+  buffer_size: null
+  collect_steps: null
+  num_envs: null
+  demos: null
+  num_demos: null
+  pretrain_steps: null
+env:
+  name: hand
+  options: {}
+smooth:
+  kernel: none
+  gamma: 1.0
+  boundary: return_preserving
+seed: 0
+data: runs/tdmpc2_hand
+data_seed: 0
+data_cache: null
+episodes: 64
+heldout: 8
+updates: 300
+within_k: 3
+device: cpu
+threads: 1
+plot: true

@@ -1,8 +1,0 @@
-- algo=tdmpc2
-- env=hand
-- smooth=none
-- seed=2
-- data=/work/runs_mbpo/tdmpc2_hand
-- episodes=64
-- heldout=8
-- updates=2000

@@ -1,9 +1,0 @@
-- algo=dreamer
-- env=robodesk
-- smooth=none
-- seed=1
-- data=scripted
-- episodes=60
-- heldout=20
-- data_cache=runs/rp_cache
-- updates=2000

@@ -1,9 +1,0 @@
-- algo=tdmpc2
-- env=robodesk
-- smooth=gaussian
-- seed=1
-- data=scripted
-- episodes=60
-- heldout=20
-- data_cache=runs/rp_cache
-- updates=2000

@@ -1,3 +1,0 @@
-- algo=tdmpc
-- progress=false
-- logger=csv

@@ -1,9 +1,0 @@
-- algo=tdmpc
-- env=dmc-cartpole-balance
-- smooth=none
-- steps=12000
-- seed=0
-- eval_every=2000
-- eval_episodes=2
-- progress=false
-- logger=csv
