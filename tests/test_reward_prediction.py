@@ -105,9 +105,10 @@ def test_episode_rates_no_events_is_nan():
 
 
 def test_is_reward_loss_names():
-    assert rp.is_reward_loss("wm/reward_loss") and rp.is_reward_loss("loss_reward")
-    assert rp.is_reward_loss("model/holdout_loss")
-    assert not rp.is_reward_loss("actor/imag_reward_mean") and not rp.is_reward_loss("loss_value")
+    assert rp.is_reward_loss("reward_loss") and rp.is_reward_loss("train/reward_loss")
+    for other in ("wm/reward_loss", "loss_reward", "model/holdout_loss", "model_loss", "critic_loss",
+                  "actor/imag_reward_mean"):
+        assert not rp.is_reward_loss(other), other
 
 
 # ------------------------------------------------------------------------------ end to end
@@ -261,7 +262,7 @@ def test_data_from_a_run_dir_uses_its_raw_rewards(tmp_path):
         assert np.array_equal(saved[f"raw_{i}"] > 0, saved[f"source_{i}"] > 0)
     with pytest.raises(ValueError, match="complete episodes"):
         rp.study(make_cfg("algo=mbpo", "env=spike", f"data={tmp_path / 'src'}", "episodes=500", "heldout=2",
-                          "updates=1", *SMALL_MBPO), tmp_path / "too_many")
+                          "updates=1", "+env.options.length=30", *SMALL_MBPO), tmp_path / "too_many")
 
 
 def test_bad_config_names_the_key(tmp_path):
