@@ -110,15 +110,26 @@ class Run:
 
 
 def find_runs(root: str | pathlib.Path) -> list[Run]:
-    """Every run directory under ``root`` (``root`` itself included)."""
+    """Every run directory under ``root`` (``root`` itself included), except the earlier runs that
+    ``resume=restart`` moved into a run's ``archive/`` folder. A run whose ``metrics.csv`` is
+    damaged (:func:`dreamsmooth.backends.common.run_logger.read_metrics`: also a last row cut before
+    its end of line) is skipped with one line on stderr naming the file."""
+    from dreamsmooth.backends.common.run_logger import read_metrics
+
     root = pathlib.Path(root)
     runs = []
     for cfg_path in sorted(root.rglob("config.yaml")):
         run_dir = cfg_path.parent
         if run_dir.name == ".hydra" or not (run_dir / "metrics.csv").exists():
             continue
+        if "archive" in run_dir.relative_to(root).parts:
+            continue
         cfg = OmegaConf.load(cfg_path)
         if not all(k in cfg for k in ("algo", "env", "smooth", "seed")):
+            continue
+        found = read_metrics(run_dir / "metrics.csv")
+        if found.problem is not None:
+            print(f"plot: skipping the run in {run_dir}: {found.problem}", file=sys.stderr)
             continue
         metrics = pd.read_csv(run_dir / "metrics.csv")
         runs.append(Run(run_dir, cfg, metrics))
@@ -177,7 +188,7 @@ def method_label(cfg: DictConfig) -> str:
 #: Config keys that do not change what a run computes (conf/config.yaml's override_dirname
 #: exclusions, the seed and what the harness fills in), so runs differing in them are seeds of
 #: one line; ``steps`` is a budget, not a setting (a longer run of the same config is the same line).
-NOT_SETTINGS = ("seed", "steps", "device", "logger", "threads", "progress", "plot", "eval_episodes",
+NOT_SETTINGS = ("seed", "steps", "device", "logger", "threads", "progress", "plot", "resume", "eval_episodes",
                 "checkpoint_every", "checkpoint_minutes", "log_every", "eval_every")
 
 

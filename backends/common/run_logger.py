@@ -18,6 +18,13 @@ Resuming: ``RunLogger(run_dir, resume=True, resume_step=N)`` keeps the existing 
 logged after the checkpoint and will be logged again), and appends. TensorBoard events with
 step > N are purged the same way.
 
+Damage: :func:`read_metrics` reads a ``metrics.csv`` and stops at its first damaged row (NUL
+bytes, a wrong number of fields, a value that is not a number, a last row cut before its end of
+line). On resume the rows before it are kept and the original file is moved aside whole to
+``metrics.csv.damaged-<time>`` with a :class:`MetricsFileWarning` naming both files. A new run
+(``resume=False``) over an existing ``metrics.csv`` with rows moves that file aside to
+``metrics.csv.earlier-<time>`` instead of replacing it. Nothing is deleted.
+
 Metric names: :mod:`dreamsmooth.backends.common.metrics` (``step`` = agent steps).
 """
 
@@ -27,7 +34,10 @@ import csv
 import math
 import os
 import pathlib
+import time
+import warnings
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 
 from . import progress
 
@@ -50,6 +60,85 @@ def _parse_backends(backends: str | Iterable[str] | None) -> list[str]:
     out = ["csv"]
     out += [b for b in names if b != "csv" and b not in out]
     return out
+
+
+class MetricsFileWarning(UserWarning):
+    """A damaged or earlier ``metrics.csv`` was moved aside; the message names both files."""
+
+
+@dataclass
+class MetricsFile:
+    """What :func:`read_metrics` found: the header, the intact rows (name -> text of non-empty
+    cells) and, if the file is damaged, why (naming the file and the line)."""
+
+    columns: list[str]
+    rows: list[dict[str, str]]
+    problem: str | None = None
+
+
+def _number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def read_metrics(path) -> MetricsFile:
+    """Read a ``metrics.csv`` up to its first damaged line (module docstring): every row must have
+    the header's number of fields, a numeric ``step`` and numbers (or nothing) in every other cell,
+    and end with a newline; the header must start with ``step``."""
+    path = pathlib.Path(path)
+    data = path.read_bytes()
+    lines = data.split(b"\n")
+    tail = lines.pop()  # b"" when the file ends with a newline
+    columns: list[str] = ["step"]
+    rows: list[dict[str, str]] = []
+
+    def damaged(number: int, why: str) -> MetricsFile:
+        return MetricsFile(columns, rows, f"{path} line {number} is damaged ({why})")
+
+    if not lines:
+        return MetricsFile(columns, rows, None if not tail else f"{path} line 1 is damaged (the header is cut)")
+    for number, raw in enumerate(lines, start=1):
+        if b"\x00" in raw:
+            return damaged(number, "NUL bytes")
+        try:
+            text = raw.decode("utf-8").rstrip("\r")
+        except UnicodeDecodeError:
+            return damaged(number, "not UTF-8 text")
+        try:
+            fields = next(csv.reader([text]), [])
+        except csv.Error as e:
+            return damaged(number, str(e))
+        if number == 1:
+            if not fields or fields[0] != "step":
+                return damaged(number, f"the header does not start with 'step': {text[:80]!r}")
+            columns = fields
+            continue
+        if len(fields) != len(columns):
+            return damaged(number, f"{len(fields)} fields, the header has {len(columns)}")
+        bad = next((c for c, v in zip(columns, fields) if v and not _number(v)), None)
+        if bad is not None or not fields[0]:
+            return damaged(number, f"column {bad or 'step'!r} is not a number")
+        rows.append({c: v for c, v in zip(columns, fields) if v})
+    if tail:
+        return damaged(len(lines) + 1, "the last row is cut before its end of line")
+    return MetricsFile(columns, rows, None)
+
+
+def _holds_rows(path: pathlib.Path) -> bool:
+    found = read_metrics(path)
+    return bool(found.rows) or found.problem is not None
+
+
+def _move_aside(path: pathlib.Path, tag: str) -> pathlib.Path:
+    target = path.with_name(f"{path.name}.{tag}-{time.strftime('%Y%m%d-%H%M%S')}")
+    n = 1
+    while target.exists():
+        target, n = path.with_name(f"{path.name}.{tag}-{time.strftime('%Y%m%d-%H%M%S')}-{n}"), n + 1
+    os.replace(path, target)
+    return target
 
 
 def _to_float(value) -> float:
@@ -90,13 +179,17 @@ class RunLogger:
         self._columns: list[str] = ["step"]
         self._rows: list[dict[str, str]] = []
         if resume and self.csv_path.exists():
-            with open(self.csv_path, newline="") as f:
-                reader = csv.DictReader(f)
-                self._columns = list(reader.fieldnames or ["step"])
-                for row in reader:
-                    if resume_step is not None and float(row["step"]) > resume_step:
-                        continue
-                    self._rows.append({k: v for k, v in row.items() if v not in (None, "")})
+            found = read_metrics(self.csv_path)
+            self._columns = found.columns
+            self._rows = [r for r in found.rows if resume_step is None or float(r["step"]) <= resume_step]
+            if found.problem is not None:
+                aside = _move_aside(self.csv_path, "damaged")
+                warnings.warn(f"{found.problem}: kept its {len(found.rows)} intact rows before that line in "
+                              f"{self.csv_path}; the whole original file is {aside}", MetricsFileWarning, stacklevel=2)
+        elif self.csv_path.exists() and _holds_rows(self.csv_path):
+            aside = _move_aside(self.csv_path, "earlier")
+            warnings.warn(f"{self.csv_path} held rows of an earlier run; a new run starts here, so that file is now "
+                          f"{aside}", MetricsFileWarning, stacklevel=2)
         self._rewrite()
         self._loggers = []
         if "tensorboard" in self.backends:

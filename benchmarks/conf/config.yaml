@@ -30,6 +30,9 @@ video: auto                  # the first episode of each evaluation as a video (
 threads: 1                   # torch CPU threads per run (0: torch's default, all cores); small models run best on 1
 progress: true               # tqdm progress bar
 plot: true                   # write results.md and plots/ into the run dir at the end
+resume: auto                 # auto: resume the run dir's checkpoint if it has one, start a new run if it is empty
+                             # (a run dir holding another run's files is refused); restart: first move the run
+                             # dir's files into <run dir>/archive/<time>/ (nothing is deleted), then start a new run
 
 hydra:
   job:
@@ -37,10 +40,11 @@ hydra:
     config:
       override_dirname:
         # keys that do not change what a run computes (and algo/env, already in the path)
-        exclude_keys: [algo, env, steps, device, logger, video, threads, progress, plot, eval_episodes, checkpoint_every, checkpoint_minutes, log_every]
+        exclude_keys: [algo, env, steps, device, logger, video, threads, progress, plot, resume, eval_episodes, checkpoint_every, checkpoint_minutes, log_every]
   run:
-    # deterministic, so that starting the same command again resumes the run
-    dir: runs/${algo.name}/${env.name}/${ds_run_name:${hydra:job.override_dirname}}
+    # deterministic, so that starting the same command again resumes the run: runs/<algo>/<env>/<name>, the
+    # name from the overridden keys (seed-1_smooth-gaussian; "default": none), every part a safe file name
+    dir: ${ds_run_dir:runs,${algo.name},${env.name},${hydra:job.override_dirname}}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${algo.name}/${env.name}/${hydra:job.override_dirname}
+    subdir: ${ds_sweep_subdir:${hydra.sweep.dir},${algo.name},${env.name},${hydra:job.override_dirname}}
