@@ -207,7 +207,7 @@ class RewardSmoothing(Transform):
         self._store: TensorDictBase | None = None
         self._store_raw = np.zeros(0)
         self._store_smoothed = np.zeros(0)  # smoothed reward of held-back final steps (NaN if pending)
-        self._ready: dict[int, np.ndarray] = {}  # env row -> held-back final steps' store rows
+        self._held: dict[int, np.ndarray] = {}  # env row -> held-back final steps' store rows
         self._n_rows: int | None = None  # batch rows per chunk, fixed until flush (row-keyed streams, "rows")
         self._passthrough = False
 
@@ -267,7 +267,7 @@ class RewardSmoothing(Transform):
         if rectangular:
             emit, held, ready = self._equalise(seq.SRC[out_pos], seq.ROW[out_pos], rows, N)
         else:  # held-back steps (from a checkpoint of another layout) go out first
-            emit = np.concatenate([N + v for v in self._ready.values()] + [seq.SRC[out_pos]]).astype(np.int64)
+            emit = np.concatenate([N + v for v in self._held.values()] + [seq.SRC[out_pos]]).astype(np.int64)
             held, ready = np.zeros(0, dtype=np.int64), {}
         out = None
         if len(emit) == N and M == 0 and np.array_equal(emit, np.arange(N)):
@@ -460,7 +460,7 @@ class RewardSmoothing(Transform):
         Returns the source rows to emit (env-major), those to hold back, and the held-back
         rows per env (source rows; the new ``_ready``)."""
         none = np.zeros(0, dtype=np.int64)
-        per_row = [np.concatenate((N + self._ready.get(b, none), out_src[out_row == b])) for b in range(rows)]
+        per_row = [np.concatenate((N + self._held.get(b, none), out_src[out_row == b])) for b in range(rows)]
         n = min(len(p) for p in per_row)
         emit = np.concatenate([p[:n] for p in per_row]).astype(np.int64)
         held_rows = [p[n:] for p in per_row]
@@ -475,7 +475,7 @@ class RewardSmoothing(Transform):
         new_row[keep] = np.arange(len(keep))
         for ep in self._open.values():
             ep.rows = new_row[ep.rows]
-        self._ready = {b: new_row[v] for b, v in ready.items()}
+        self._held = {b: new_row[v] for b, v in ready.items()}
         if len(keep):
             self._store = _take(source, keep)
             self._store_smoothed = smoothed[keep]
@@ -539,7 +539,7 @@ class RewardSmoothing(Transform):
         """
         if self._store is None:
             self._open.clear()  # nothing pending (EMA, uniform_past): the open episodes are simply cut
-            self._ready, self._n_rows = {}, None
+            self._held, self._n_rows = {}, None
             return None
         self._check_storage(rb)
         smoothed = self._store_smoothed.copy()
@@ -554,8 +554,8 @@ class RewardSmoothing(Transform):
             smoothed[np.concatenate([e.rows for e in eps])] = Y[pend]
         none = np.zeros(0, dtype=np.int64)
         if self.layout == "rows":  # per env: its held-back final steps, then its pending ones
-            B = self._n_rows or 1 + max([e.env for e in eps] + list(self._ready))
-            per_env = [np.concatenate([self._ready.get(b, none)] + [e.rows for e in eps if e.env == b]) for b in range(B)]
+            B = self._n_rows or 1 + max([e.env for e in eps] + list(self._held))
+            per_env = [np.concatenate([self._held.get(b, none)] + [e.rows for e in eps if e.env == b]) for b in range(B)]
             if len({len(p) for p in per_env}) != 1:
                 raise ValueError(
                     f"flush() cannot write [B, n] rows: the envs hold {[len(p) for p in per_env]} steps (a batch of "
@@ -563,7 +563,7 @@ class RewardSmoothing(Transform):
                 )
             order = np.concatenate(per_env).astype(np.int64)
         else:
-            order = np.concatenate([*self._ready.values(), *[e.rows for e in eps], none]).astype(np.int64)
+            order = np.concatenate([*self._held.values(), *[e.rows for e in eps], none]).astype(np.int64)
         out = self._write_rewards(_take((self._store,), order), smoothed[order], self._store_raw[order])
         if self.layout == "rows":
             out = out.reshape(B, len(order) // B)
@@ -574,7 +574,7 @@ class RewardSmoothing(Transform):
             finally:
                 self._passthrough = False
         self._open.clear()
-        self._ready, self._n_rows = {}, None
+        self._held, self._n_rows = {}, None
         self._store, self._store_smoothed, self._store_raw = None, np.zeros(0), np.zeros(0)
         return out
 
@@ -662,7 +662,7 @@ class RewardSmoothing(Transform):
             "store": None if store is None else {"batch_size": list(store.batch_size), "data": store.to_dict()},
             "store_smoothed": torch.from_numpy(self._store_smoothed.copy()),
             "store_raw": torch.from_numpy(np.asarray(self._store_raw, dtype=np.float64).copy()),
-            "ready": {b: torch.from_numpy(v.copy()) for b, v in self._ready.items()},
+            "ready": {b: torch.from_numpy(v.copy()) for b, v in self._held.items()},
             "open": {
                 k: {"rewards": torch.from_numpy(e.rewards.copy()), "first": torch.from_numpy(e.first.copy()),
                     "n_context": e.n_context, "rows": torch.from_numpy(np.asarray(e.rows, dtype=np.int64).copy()),
@@ -678,7 +678,7 @@ class RewardSmoothing(Transform):
         self._store = None if st is None else TensorDict(st["data"], batch_size=st["batch_size"])
         self._store_smoothed = state["store_smoothed"].numpy().copy()
         self._store_raw = state["store_raw"].numpy().copy()
-        self._ready = {int(b): v.numpy().copy() for b, v in state["ready"].items()}
+        self._held = {int(b): v.numpy().copy() for b, v in state["ready"].items()}
         self._open = {
             int(k): _OpenEpisode(v["rewards"].numpy().astype(np.float64), v["first"].numpy().astype(bool),
                                  int(v["n_context"]), v["rows"].numpy().astype(np.int64),

@@ -243,3 +243,16 @@ def test_real_collector_on_cartpole_matches_offline_smoothing(n_envs):
         ssel = skey == k
         got = stored["next", "reward"].reshape(-1).numpy()[ssel][np.argsort(scount[ssel])]
         np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-5)
+
+
+def test_its_own_state_shadows_nothing_torchrl_s_transform_defines():
+    """An attribute that RewardSmoothing sets under a name torchrl's Transform already uses
+    (a method or a property) would replace torchrl's for every caller, e.g. the readiness check
+    a Ray-hosted transform answers."""
+    from torchrl.envs.transforms import Transform
+
+    t = RewardSmoothing(RewardSmoother("gaussian", sigma=1.0))
+    rb = ReplayBuffer(storage=LazyTensorStorage(50), transform=t)
+    rb.extend(TensorDict({"next": {"reward": torch.ones(20, 1), "done": torch.zeros(20, 1, dtype=torch.bool)}}, batch_size=[20]))
+    ours = set(vars(t)) - set(vars(Transform()))
+    assert not ours & set(dir(Transform)), sorted(ours & set(dir(Transform)))

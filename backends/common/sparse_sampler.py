@@ -30,7 +30,8 @@ from dataclasses import dataclass
 
 import torch
 from torchrl.data.replay_buffers import SliceSampler
-from torchrl.data.replay_buffers.samplers._trajectory import _FragmentedTrajectoryIndex
+
+from .torchrl_private import finalize_slice_index, fragmented_runs, sampler_generator, slice_batch_shape
 
 #: which stored reward the threshold applies to: the smoothed one (the reference) or the raw one
 REWARD_KEYS = {"smoothed": ("next", "reward"), "raw": ("next", "reward_raw")}
@@ -111,13 +112,9 @@ class SparseOversamplingSampler(SliceSampler):
     # are replaced here by the same window choice on "packed runs".
 
     def _sample_fragmented(self, storage, batch_size: int):
-        seq_length, num_slices = self._adjusted_batch_size(batch_size)
-        indexer = self._fragmented_index
-        if indexer is None or indexer.trajectory_key != self.traj_key or indexer.step_key != self.step_key:
-            indexer = self._fragmented_index = _FragmentedTrajectoryIndex(self.traj_key, self.step_key)
-        indexer.refresh(storage)
-        slots, offsets, lengths = indexer.runs()
-        return self._sample_packed(storage, slots.long(), offsets.long(), lengths.long(), seq_length, num_slices)
+        seq_length, num_slices = slice_batch_shape(self, batch_size)
+        slots, offsets, lengths = fragmented_runs(self, storage)
+        return self._sample_packed(storage, slots, offsets, lengths, seq_length, num_slices)
 
     def _sample_slices(self, lengths, start_idx, stop_idx, seq_length, num_slices, storage_length, traj_idx=None, *,
                        storage):
@@ -150,19 +147,19 @@ class SparseOversamplingSampler(SliceSampler):
     def _sample_packed(self, storage, slots, offsets, lengths, seq_length: int, num_slices: int):
         starts, sparse = self.window_starts(storage, slots, offsets, lengths, seq_length)
         device = starts.device
-        pick = torch.randint(starts.numel(), (num_slices,), generator=self._rng).to(device)
+        pick = torch.randint(starts.numel(), (num_slices,), generator=sampler_generator(self)).to(device)
         chosen, hit = starts[pick], sparse[pick]
         sparse_starts = starts[sparse]
         if sparse_starts.numel():  # the reference falls back to uniform while no sparse window exists
-            prioritized = (torch.rand(num_slices, generator=self._rng) < float(self.option.fraction)).to(device)
-            pick_sparse = torch.randint(sparse_starts.numel(), (num_slices,), generator=self._rng).to(device)
+            prioritized = (torch.rand(num_slices, generator=sampler_generator(self)) < float(self.option.fraction)).to(device)
+            pick_sparse = torch.randint(sparse_starts.numel(), (num_slices,), generator=sampler_generator(self)).to(device)
             chosen = torch.where(prioritized, sparse_starts[pick_sparse], chosen)
             hit = hit | prioritized
         self.last_sparse_fraction = float(hit.double().mean())
         self.last_natural_fraction = float(sparse.double().mean())
         packed = chosen.unsqueeze(1) + torch.arange(seq_length, device=device)
         index = slots[packed].reshape(-1, 1)
-        return self._finalize_index(index=index, num_slices=num_slices, seq_length=seq_length,
+        return finalize_slice_index(self, index=index, num_slices=num_slices, seq_length=seq_length,
                                     target_seq_length=None, mask_flat=None, storage=storage)
 
     def __repr__(self) -> str:

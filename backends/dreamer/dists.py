@@ -1,7 +1,7 @@
 """Output distributions of the DreamerV3 heads: symlog two-hot, symlog L1/L2 regression, unimix one-hot, bounded normal.
 
 Built on torchrl's functional pieces (``symlog``/``symexp``, ``two_hot_encode``/``two_hot_decode``,
-``_default_bins``) with one deviation, see :class:`TwoHot`.
+the support of ``default_bins``) with one deviation, see :class:`TwoHot`.
 """
 
 from __future__ import annotations
@@ -12,7 +12,9 @@ import torch
 from torch import distributions as D
 from torch.nn import functional as F
 from torchrl.modules.functional import symexp, symlog
-from torchrl.modules.models.model_based import _default_bins, _unimix_probs, two_hot_decode, two_hot_encode
+from torchrl.modules.models.model_based import two_hot_decode, two_hot_encode
+
+from dreamsmooth.backends.common.torchrl_private import default_bins, unimix_probs
 
 from .presets import REWARD_LOSSES  # twohot, l1, l2: DreamerConfig.reward_loss
 
@@ -47,7 +49,7 @@ class TwoHot(torch.nn.Module):
         if space == "symlog":
             support = torch.linspace(-20.0, 20.0, bins)
         else:
-            support = _default_bins(bins)
+            support = default_bins(bins)
         self.register_buffer("support", support, persistent=False)
 
     @property
@@ -117,7 +119,7 @@ def unimix_logits(logits: torch.Tensor, unimix: float) -> torch.Tensor:
     """Logits of ``(1 - unimix) * softmax(logits) + unimix / K`` (torchrl's ``_unimix_probs``)."""
     if not unimix:
         return logits
-    return _unimix_probs(logits, unimix).log()
+    return unimix_probs(logits, unimix).log()
 
 
 class OneHotST:

@@ -34,8 +34,10 @@ from torchrl.modules.models.model_based import (
     DreamerV3MLP,
     RSSMPosteriorV3,
     RSSMPriorV3,
-    _straight_through_categorical,
 )
+
+from dreamsmooth.backends.common.torchrl_private import (rssm_posterior_logits, rssm_update_belief,
+                                                      straight_through_categorical)
 
 from . import layers
 from .dists import symlog
@@ -235,13 +237,13 @@ class _CoreTorchRL(nn.Module):
 
     # the private helpers below are the ones torchrl's own RSSMStateEstimatorV3 / RSSMRolloutV3 use
     def update_belief(self, stoch, deter, action):
-        return self.prior._update_belief(stoch, deter, action)
+        return rssm_update_belief(self.prior, stoch, deter, action)
 
     def prior_logits(self, deter):
         return self.prior.rnn_to_prior_projector(deter).float()
 
     def post_logits(self, deter, embed):
-        return self.posterior._logits(deter, embed).float().flatten(-2)
+        return rssm_posterior_logits(self.posterior, deter, embed).float().flatten(-2)
 
     def start(self, classes: int) -> tuple[torch.Tensor, torch.Tensor]:
         weight = next(self.posterior.parameters())
@@ -277,7 +279,7 @@ class RSSM(nn.Module):
         return flat.reshape(*flat.shape[:-1], self.stoch, self.classes)
 
     def sample(self, logits: torch.Tensor) -> torch.Tensor:
-        return _straight_through_categorical(logits, self.unimix).flatten(-2)
+        return straight_through_categorical(logits, self.unimix).flatten(-2)
 
     def initial(self, batch_shape, device=None) -> tuple[torch.Tensor, torch.Tensor]:
         """The initial state ``(z_init, h_init)`` broadcast to ``batch_shape`` (before any step)."""

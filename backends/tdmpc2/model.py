@@ -1,7 +1,7 @@
 """TD-MPC2 networks: world model (state or pixel encoder), Q ensemble, policy prior.
 
 The state encoder, dynamics, reward head, Q ensemble and policy prior are torchrl's own
-TD-MPC2 builders (``torchrl.trainers.algorithms.configs.modules._make_tdmpc2_*``), which match
+TD-MPC2 builders (through :mod:`dreamsmooth.backends.common.torchrl_private`), which match
 nicklashansen/tdmpc2 ``common/layers.py``/``world_model.py`` layer for layer (Linear -> [Dropout
 on the first Q layer only] -> LayerNorm -> Mish; SimNorm after a LayerNorm on the encoder and
 dynamics outputs; trunc-normal(0.02) weights, zero biases, zero-initialised last layer of the
@@ -31,43 +31,19 @@ from dataclasses import dataclass
 
 import torch
 import torch.nn as nn
-import torch.nn.functional as F
 from tensordict.nn import TensorDictModule
 from torchrl.modules import WorldModel
 from torchrl.modules.models.tdmpc2 import SimplicialNormalization
-from torchrl.trainers.algorithms.configs.modules import (
-    _make_tdmpc2_mlp,
-    _make_tdmpc2_policy_prior,
-    _make_tdmpc2_q_ensemble,
-    _make_tdmpc2_world_model,
+from dreamsmooth.backends.common.augment import ShiftAug
+from dreamsmooth.backends.common.torchrl_private import (
+    make_tdmpc2_mlp,
+    make_tdmpc2_policy_prior,
+    make_tdmpc2_q_ensemble,
+    make_tdmpc2_world_model,
 )
 
 PIXEL_SHAPE = (3, 64, 64)
 PIXELS_FLAT_KEY = "pixels_flat"
-
-
-class ShiftAug(nn.Module):
-    """Random shift by up to ``pad`` pixels (replicate padding, bilinear resample)."""
-
-    def __init__(self, pad: int = 3):
-        super().__init__()
-        self.pad = int(pad)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.pad <= 0:
-            return x
-        n, _, h, w = x.shape
-        if h != w:
-            raise ValueError(f"ShiftAug expects square images, got {h}x{w}")
-        x = F.pad(x, (self.pad,) * 4, mode="replicate")
-        size = h + 2 * self.pad
-        eps = 1.0 / size
-        arange = torch.linspace(-1.0 + eps, 1.0 - eps, size, device=x.device, dtype=x.dtype)[:h]
-        grid_x = arange.view(1, h, 1).expand(h, h, 1)
-        base = torch.cat([grid_x, grid_x.transpose(0, 1)], dim=2).unsqueeze(0).expand(n, h, h, 2)
-        shift = torch.randint(0, 2 * self.pad + 1, (n, 1, 1, 2), device=x.device).to(x.dtype)
-        shift = shift * (2.0 / size)
-        return F.grid_sample(x, base + shift, padding_mode="zeros", align_corners=False)
 
 
 class PixelEncoder(nn.Module):
@@ -141,7 +117,7 @@ def build_networks(
     enc_depth = max(num_enc_layers - 1, 1)  # reference: max(num_enc_layers-1, 1) hidden layers
     if pixels:
         # torchrl's builder makes a state encoder; build with a dummy size and swap in ours.
-        wm = _make_tdmpc2_world_model(
+        wm = make_tdmpc2_world_model(
             observation_dim=1, action_dim=action_dim, latent_dim=latent_dim,
             encoder_dim=enc_dim, encoder_depth=enc_depth, mlp_dim=mlp_dim,
             simnorm_dim=simnorm_dim, num_bins=num_bins, observation_key=PIXELS_FLAT_KEY,
@@ -155,24 +131,24 @@ def build_networks(
     else:
         if not obs_dim:
             raise ValueError("obs_dim is required for state observations")
-        wm = _make_tdmpc2_world_model(
+        wm = make_tdmpc2_world_model(
             observation_dim=obs_dim, action_dim=action_dim, latent_dim=latent_dim,
             encoder_dim=enc_dim, encoder_depth=enc_depth, mlp_dim=mlp_dim,
             simnorm_dim=simnorm_dim, num_bins=num_bins, observation_key="observation",
         )
         obs_key = "observation"
-    q = _make_tdmpc2_q_ensemble(
+    q = make_tdmpc2_q_ensemble(
         latent_dim=latent_dim, action_dim=action_dim, mlp_dim=mlp_dim, num_q=num_q,
         num_bins=num_bins, vmin=vmin, vmax=vmax, dropout=dropout,
     )
-    pi = _make_tdmpc2_policy_prior(
+    pi = make_tdmpc2_policy_prior(
         latent_dim=latent_dim, action_dim=action_dim, mlp_dim=mlp_dim,
         log_std_min=log_std_min, log_std_max=log_std_max,
     )
     term = None
     if episodic:
         term = TensorDictModule(
-            _make_tdmpc2_mlp(in_features=latent_dim, out_features=1, depth=2, num_cells=mlp_dim),
+            make_tdmpc2_mlp(in_features=latent_dim, out_features=1, depth=2, num_cells=mlp_dim),
             in_keys=["latent"], out_keys=["termination_logit"],
         )
     return Networks(wm, pi, q, term, obs_key)

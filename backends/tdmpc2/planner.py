@@ -50,6 +50,8 @@ from torchrl.modules.models.tdmpc2 import symlog_two_hot_decode
 
 from dreamsmooth.backends.common import mppi
 from dreamsmooth.backends.common.mppi import PlannerNaNError, finite_values, refit_elites  # noqa: F401 (re-exported)
+from dreamsmooth.backends.common.torchrl_private import (planner_next_latent, planner_policy_action, planner_q_value,
+                                                      planner_step, q_ensemble_template)
 
 from .model import PIXELS_FLAT_KEY
 
@@ -82,7 +84,7 @@ class BatchedTdMpc2Planner(TdMpc2Planner):
             roots = [self.world_model, self.policy_prior, self.q_ensemble]
             # TdMpc2QEnsemble keeps its functional template (with the dropout layer) outside
             # the module tree, in __dict__; its own train() toggles it, so include it here.
-            template = getattr(self.q_ensemble, "_q_template", None)
+            template = q_ensemble_template(self.q_ensemble)
             if template is not None:
                 roots.append(template)
             if self._termination is not None:
@@ -115,24 +117,24 @@ class BatchedTdMpc2Planner(TdMpc2Planner):
         discount = 1.0
         z = latent
         for t in range(self.horizon):
-            z, reward_logits = self._step(z, actions[t])
+            z, reward_logits = planner_step(self, z, actions[t])
             reward = symlog_two_hot_decode(reward_logits, self.q_ensemble.vmin,
                                            self.q_ensemble.vmax, self.q_ensemble.num_bins)
             value = value + discount * alive * reward
             discount = discount * self.discount
             if self._termination is not None:
                 alive = alive * (1 - self._terminated(z))
-        terminal_action = self._policy_action(z)
-        return value + discount * alive * self._q_value(z, terminal_action)
+        terminal_action = planner_policy_action(self, z)
+        return value + discount * alive * planner_q_value(self, z, terminal_action)
 
     # ---------------------------------------------------------------- batched MPPI
     def _prior_rollout(self, z: torch.Tensor, horizon: int) -> torch.Tensor:
         """``z`` [B, P, D] -> the prior's actions [H, B, P, A], rolled with the sampled actions."""
         out = []
         for t in range(horizon - 1):
-            out.append(self._policy_action(z))
-            z = self._next_latent(z, out[-1])
-        out.append(self._policy_action(z))
+            out.append(planner_policy_action(self, z))
+            z = planner_next_latent(self, z, out[-1])
+        out.append(planner_policy_action(self, z))
         return torch.stack(out)
 
     def plan(self, latent: torch.Tensor, previous_mean: torch.Tensor | None,

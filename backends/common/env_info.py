@@ -1,6 +1,7 @@
-"""What the TD-MPC agent reads from an env: the observation kind (``"observation"`` vector or
-``"pixels"`` uint8 [3, 64, 64], used alone) and the episode length (for the discount heuristic and
-the seed steps). The envs themselves come from the training loop (:func:`dreamsmooth.envs.make`)."""
+"""What an agent reads from an env before building its networks: the observation kind
+(``"observation"`` vector or ``"pixels"`` uint8 [3, 64, 64], used alone) and the episode length
+(for the discount heuristic and the seed steps). Used by both TD-MPC backends; the envs
+themselves come from the training loop (:func:`dreamsmooth.envs.make`)."""
 
 from __future__ import annotations
 
@@ -8,14 +9,19 @@ from typing import Any
 
 from torchrl.envs import EnvBase
 
+from .torchrl_private import wrapped_env
+
+PIXEL_SHAPE = (3, 64, 64)
+
 
 def observation_info(env: EnvBase) -> tuple[bool, int | None]:
-    """``(pixels, obs_dim)``: pixels if the env has a ``"pixels"`` entry (used alone)."""
+    """``(pixels, obs_dim)``: pixels if the env has a ``"pixels"`` entry (used alone, shape
+    :data:`PIXEL_SHAPE`), else the size of its ``"observation"`` vector."""
     spec = env.observation_spec
     if "pixels" in spec.keys():
         shape = tuple(spec["pixels"].shape[-3:])
-        if shape != (3, 64, 64):
-            raise ValueError(f"TD-MPC pixel encoder expects pixels [3, 64, 64], got {shape}")
+        if shape != PIXEL_SHAPE:
+            raise ValueError(f"the TD-MPC pixel encoders expect pixels {list(PIXEL_SHAPE)}, got {list(shape)}")
         return True, None
     if "observation" not in spec.keys():
         raise ValueError("env must provide 'observation' or 'pixels'")
@@ -23,7 +29,8 @@ def observation_info(env: EnvBase) -> tuple[bool, int | None]:
 
 
 def episode_length(env: EnvBase, name: str = "", options: dict | None = None) -> int | None:
-    """Best-effort fixed episode length (for the discount heuristic and seed steps)."""
+    """Best-effort fixed episode length in agent steps (for the discount heuristic and seed
+    steps), or ``None`` when the env does not say."""
     if name.startswith("dmc-"):  # dm_control suite: 1000 control steps / action repeat
         try:
             from dreamsmooth.envs import dmc as ds_dmc
@@ -42,14 +49,12 @@ def episode_length(env: EnvBase, name: str = "", options: dict | None = None) ->
         v = getattr(base, attr, None)
         if isinstance(v, int) and v > 0:
             return v
-    try:  # gymnasium
-        spec = base._env.spec
-        if spec is not None and spec.max_episode_steps:
-            return int(spec.max_episode_steps)
-    except AttributeError:
-        pass
-    try:  # dm_control
-        limit = base._env._step_limit
+    inner = wrapped_env(base)
+    spec = getattr(inner, "spec", None)  # gymnasium
+    if spec is not None and getattr(spec, "max_episode_steps", None):
+        return int(spec.max_episode_steps)
+    try:  # dm_control (its step limit has no public accessor)
+        limit = inner._step_limit
         if limit and limit != float("inf"):
             return int(limit)
     except (AttributeError, TypeError, ValueError, OverflowError):
