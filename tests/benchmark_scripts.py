@@ -1,7 +1,9 @@
-"""The benchmark scripts (``benchmarks/<name>.py``) as modules, for the tests that call them.
+"""The benchmark scripts as modules, for the tests that call them.
 
-The scripts are not part of the installed package; each is imported once per test session under
-its own name (``run``, ``plot``, ...), so every test file sees the same module object.
+A script is ``benchmarks/<name>.py`` (the harness: ``run``, ``plot``, ...), or one of the
+side-by-side speed scripts in ``benchmarks/speed/`` or the investigations in
+``benchmarks/investigations/``. The scripts are not part of the installed package; each is
+imported once per test session under its own name, so every test file sees the same module object.
 """
 
 import importlib.util
@@ -9,13 +11,16 @@ import pathlib
 import sys
 
 BENCH = pathlib.Path(__file__).resolve().parents[1] / "benchmarks"
+#: where scripts are looked up, in this order
+FOLDERS = (BENCH, BENCH / "speed", BENCH / "investigations")
 
 
 def load(name: str):
-    """The module of ``benchmarks/<name>.py`` (imported on the first call, then reused)."""
-    path = BENCH / f"{name}.py"
-    if not path.is_file():
-        raise FileNotFoundError(f"name={name!r}: no benchmark script {path}")
+    """The module of the script ``<name>.py`` in :data:`FOLDERS` (imported on the first call, then reused)."""
+    path = next((folder / f"{name}.py" for folder in FOLDERS if (folder / f"{name}.py").is_file()), None)
+    if path is None:
+        raise FileNotFoundError(f"name={name!r}: no benchmark script {name}.py in "
+                                + ", ".join(str(f.relative_to(BENCH.parent)) for f in FOLDERS))
     cached = sys.modules.get(name)
     if cached is not None and getattr(cached, "__file__", None) == str(path):
         return cached

@@ -55,7 +55,7 @@ def _study_module():
     """``benchmarks/reward_prediction.py`` (its run discovery and settings grouping are reused)."""
     import importlib.util
 
-    path = pathlib.Path(__file__).resolve().parents[2] / "reward_prediction.py"
+    path = pathlib.Path(__file__).resolve().parents[1] / "reward_prediction.py"
     spec = importlib.util.spec_from_file_location("reward_prediction", path)
     module = importlib.util.module_from_spec(spec)
     sys.modules.setdefault("reward_prediction", module)

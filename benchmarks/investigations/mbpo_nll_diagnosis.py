@@ -15,7 +15,7 @@ steps. Variants:
   beta0.5    beta-NLL, beta 0.5 (model_nll_beta=0.5)
   beta1      beta-NLL, beta 1 (model_nll_beta=1.0)
 
-    python benchmarks/results/reward_prediction/mbpo_nll_diagnosis/diagnose.py [variant ...]
+    python benchmarks/investigations/mbpo_nll_diagnosis.py [variant ...]
 
 Needs runs/rp_cache/ (filled by the study's commands.sh). No file written: see output.txt.
 """

@@ -20,7 +20,7 @@ becomes its mean ``tanh(out)`` (gradient through the mean). Nothing else is chan
 losses, optimisers, return normalisation and slow critic run as in a training run. Windows are
 ``batch_length`` steps that neither start at nor contain an episode's first step (and whose step
 before is of the same episode), so that the torchrl layout of ours sees the same transitions (see
-benchmarks/dreamer_same_weights.py). Config: as run_reference.py (``defaults`` + ``dmc_proprio`` +
+benchmarks/investigations/dreamer_same_weights.py). Config: as run_reference.py (``defaults`` + ``dmc_proprio`` +
 ``tiny``), then the flags (default ``--run.train_ratio 128``: today's tiny; the ratio does not enter
 here, only the batches do).
 """

@@ -2,8 +2,8 @@
 """TD-MPC (2022, ``tdmpc``) and TD-MPC2 (``tdmpc2``) speed on this machine, side by side:
 updates/s and planning steps/s, tiny and paper sizes.
 
-    python benchmarks/tdmpc_speed.py                       # both algos x presets x obs, 1 thread
-    python benchmarks/tdmpc_speed.py --algos tdmpc --presets tiny --obs state --out speed.json
+    python benchmarks/speed/tdmpc_speed.py                       # both algos x presets x obs, 1 thread
+    python benchmarks/speed/tdmpc_speed.py --algos tdmpc --presets tiny --obs state --out speed.json
 
 For each algorithm, preset (``tiny``, ``paper``) and observation type (``state``: a 24-dim vector,
 ``pixels``: uint8 [3, 64, 64]; TD-MPC stacks 3 of them), with a 6-dim action, this builds the
@@ -32,6 +32,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import TdMpc2Planner
 
+from dreamsmooth.backends.common.agent import LoopClock
 from dreamsmooth.backends.tdmpc import presets as tdmpc_presets
 from dreamsmooth.backends.tdmpc.agent import TdMpc
 from dreamsmooth.backends.tdmpc2.learner import TdMpc2Learner
@@ -57,20 +58,20 @@ def build(preset: str, pixels: bool):
     p = resolve({"preset": preset}, pixels=pixels, episode_length=1000)
     nets = build_networks(
         pixels=pixels, obs_dim=None if pixels else OBS_DIM, action_dim=ACT_DIM,
-        latent_dim=p["latent_dim"], mlp_dim=p["mlp_dim"], enc_dim=p["enc_dim"],
-        num_enc_layers=p["num_enc_layers"], num_channels=p["num_channels"], num_q=p["num_q"],
-        num_bins=p["num_bins"], vmin=p["vmin"], vmax=p["vmax"], dropout=p["dropout"],
-        simnorm_dim=p["simnorm_dim"], log_std_min=p["log_std_min"], log_std_max=p["log_std_max"])
-    plan_kw = dict(horizon=p["horizon"], discount=p["discount"], num_samples=p["num_samples"],
-                   num_elites=p["num_elites"], num_pi_trajs=p["num_pi_trajs"],
-                   iterations=planner_iterations_arg(p, ACT_DIM), min_std=p["min_std"],
-                   max_std=p["max_std"],
-                   temperature=p["temperature"], action_dim=ACT_DIM)
+        latent_dim=p.latent_dim, mlp_dim=p.mlp_dim, enc_dim=p.enc_dim,
+        num_enc_layers=p.num_enc_layers, num_channels=p.num_channels, num_q=p.num_q,
+        num_bins=p.num_bins, vmin=p.vmin, vmax=p.vmax, dropout=p.dropout,
+        simnorm_dim=p.simnorm_dim, log_std_min=p.log_std_min, log_std_max=p.log_std_max)
+    plan_kw = dict(horizon=p.horizon, discount=p.discount, num_samples=p.num_samples,
+                   num_elites=p.num_elites, num_pi_trajs=p.num_pi_trajs,
+                   iterations=planner_iterations_arg(p, ACT_DIM), min_std=p.min_std,
+                   max_std=p.max_std,
+                   temperature=p.temperature, action_dim=ACT_DIM)
     learner = TdMpc2Learner(
-        nets, horizon=p["horizon"], discount=p["discount"], rho=p["rho"],
-        consistency_coef=p["consistency_coef"], reward_coef=p["reward_coef"],
-        value_coef=p["value_coef"], entropy_coef=p["entropy_coef"], lr=p["lr"],
-        enc_lr_scale=p["enc_lr_scale"], grad_clip_norm=p["grad_clip_norm"], tau=p["tau"])
+        nets, horizon=p.horizon, discount=p.discount, rho=p.rho,
+        consistency_coef=p.consistency_coef, reward_coef=p.reward_coef,
+        value_coef=p.value_coef, entropy_coef=p.entropy_coef, lr=p.lr,
+        enc_lr_scale=p.enc_lr_scale, grad_clip_norm=p.grad_clip_norm, tau=p.tau)
     return p, nets, learner, plan_kw
 
 
@@ -86,8 +87,8 @@ def run_tdmpc(preset: str, obs: str, reps: int) -> dict:
     p = tdmpc_presets.resolve({"preset": preset}, pixels=pixels, episode_length=1000)
     agent = TdMpc(p, pixels=pixels, obs_dim=None if pixels else OBS_DIM, action_dim=ACT_DIM, scale_actions=False,
                   device="cpu")
-    agent.acted = 10**7  # the schedules' end: full planning horizon, smallest std
-    B, H, k = p["batch_size"], p["horizon"], agent.k
+    agent.bind_clock(LoopClock(agent_steps=10**7))  # the schedules' end: full planning horizon, smallest std
+    B, H, k = p.batch_size, p.horizon, agent.k
     o = (torch.randint(0, 256, (B, H + 1, 3 * k, 64, 64), dtype=torch.uint8) if pixels
          else torch.randn(B, H + 1, OBS_DIM))
     args = (o, torch.rand(B, H, ACT_DIM) * 2 - 1, torch.randn(B, H, 1), torch.zeros(B, H, 1), torch.ones(B))
@@ -100,8 +101,8 @@ def run_tdmpc(preset: str, obs: str, reps: int) -> dict:
     t_plan = _median_time(lambda: agent.act(one, None, True), reps)
     t_plan4 = _median_time(lambda: agent.act(four, None, True), reps)
     t_loop4 = _median_time(lambda: [agent.act(four[i:i + 1], None, True) for i in range(4)], reps)
-    return {"algo": "tdmpc", "preset": preset, "obs": obs, "batch": B, "samples": p["num_samples"] + p["num_pi_trajs"],
-            "iterations": p["iterations"], "update_s": t_update, "updates_per_s": 1 / t_update,
+    return {"algo": "tdmpc", "preset": preset, "obs": obs, "batch": B, "samples": p.num_samples + p.num_pi_trajs,
+            "iterations": p.iterations, "update_s": t_update, "updates_per_s": 1 / t_update,
             "plan_s": t_plan, "plan_steps_per_s": 1 / t_plan, "plan4_batched_s": t_plan4, "plan4_loop_s": t_loop4}
 
 
@@ -109,7 +110,7 @@ def run_tdmpc2(preset: str, obs: str, reps: int) -> dict:
     """TD-MPC2 (``algo=tdmpc2``)."""
     pixels = obs == "pixels"
     p, nets, learner, plan_kw = build(preset, pixels)
-    B, H = p["batch_size"], p["horizon"]
+    B, H = p.batch_size, p.horizon
     key = nets.observation_key
     if pixels:
         o = torch.randint(0, 256, (B, H + 1, 3 * 64 * 64), dtype=torch.uint8)
@@ -134,7 +135,7 @@ def run_tdmpc2(preset: str, obs: str, reps: int) -> dict:
         t_plan4_torchrl = (None if pixels else  # torchrl's planner reshapes obs as vectors
                            _median_time(lambda: theirs(four.clone()), reps))
     return {
-        "algo": "tdmpc2", "preset": preset, "obs": obs, "batch": B, "samples": p["num_samples"],
+        "algo": "tdmpc2", "preset": preset, "obs": obs, "batch": B, "samples": p.num_samples,
         "iterations": ours.iterations, "update_s": t_update, "updates_per_s": 1 / t_update,
         "plan_s": t_plan, "plan_steps_per_s": 1 / t_plan,
         "plan4_batched_s": t_plan4, "plan4_loop_s": t_plan4_torchrl,

@@ -6,7 +6,7 @@ runs it in pure Python otherwise. This times ``--resets`` resets of ``crafter.En
 two modes alternating in fresh subprocesses (``--rounds`` each), and checks that both generate the
 same worlds.
 
-    python benchmarks/crafter_reset_speed.py [--resets 5] [--rounds 2]
+    python benchmarks/investigations/crafter_reset_speed.py [--resets 5] [--rounds 2]
 
 Prints per mode the median reset time (s) after the first reset of each process (the first
 includes numba's compilation or cache load, printed separately) and the speed-up.

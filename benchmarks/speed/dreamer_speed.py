@@ -3,14 +3,14 @@ imagination + actor + critic) at the ``tiny`` preset and the paper's S size, vec
 inputs, plus the share of wall time a training loop spends in reward smoothing (RewardSmoothing on
 the replay write path), optionally with ``torch.compile`` of the RSSM step.
 
-    python benchmarks/dreamer_speed.py [--threads 1] [--reps 5] [--compile] [--sizes tiny S]
+    python benchmarks/speed/dreamer_speed.py [--threads 1] [--reps 5] [--compile] [--sizes tiny S]
         [--archs 2023 torchrl] [--precisions preset float32 bfloat16]
 
 Prints one line per case (medians over ``--reps`` updates after 2 warm-up updates). ``preset`` is
 the preset's own precision (both presets: ``auto``, i.e. bfloat16 where the CPU has native bfloat16
 matmuls, else float32). Cases of one size are timed
 interleaved (one update of each in turn), so their ratios are measured side by side.
-torchrl's own DreamerV3 stack is timed against ours in benchmarks/dreamer_vs_torchrl.py.
+torchrl's own DreamerV3 stack is timed against ours in benchmarks/speed/dreamer_vs_torchrl.py.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """Our DreamerV3 and the reference (danijar/dreamerv3 1.5.0) from the same weights on the same batches
 (issue 12): every training quantity of a few hundred deterministic updates, side by side.
 
-    /work/refvenv/bin/python benchmarks/reference_dreamerv3/same_weights_reference.py --out REF
-    python benchmarks/dreamer_same_weights.py --reference REF --out benchmarks/results/dreamer_vs_reference/same_weights
+    refvenv/bin/python benchmarks/reference_dreamerv3/same_weights_reference.py --out REF
+    python benchmarks/investigations/dreamer_same_weights.py --reference REF --out benchmarks/results/dreamer_vs_reference/same_weights
 
 The reference half (its own venv) writes real DMC data, its initial parameters and the metrics of
 ``--updates`` updates in which the two random draws of an update are replaced by their modes (the
@@ -43,15 +43,15 @@ NOT_OBS = ("reward", "is_first", "is_last", "is_terminal", "action", "starts")
 
 #: name -> (our metric, how to read it from one reference metrics row)
 QUANTITIES = {
-    "world-model loss": ("wm/loss", lambda r: r["model_loss_mean"]),
+    "world-model loss": ("model_loss", lambda r: r["model_loss_mean"]),
     "dyn loss": ("wm/dyn_loss", lambda r: r["dyn_loss_mean"]),
     "rep loss": ("wm/rep_loss", lambda r: r["rep_loss_mean"]),
     "decoder loss": ("wm/decoder_loss", lambda r: sum(v for k, v in r.items() if k.endswith("_loss_mean") and k.split("_loss")[0] not in ("dyn", "rep", "reward", "cont", "model"))),
-    "reward loss": ("wm/reward_loss", lambda r: r["reward_loss_mean"]),
+    "reward loss": ("reward_loss", lambda r: r["reward_loss_mean"]),
     "cont loss": ("wm/cont_loss", lambda r: r["cont_loss_mean"]),
     "posterior entropy": ("wm/post_entropy", lambda r: r["post_ent_mean"]),
     "world-model grad norm": ("wm/grad_norm", lambda r: r["model_opt_grad_norm"]),
-    "actor loss": ("actor/loss", lambda r: r["actor_opt_loss"]),
+    "actor loss": ("actor_loss", lambda r: r["actor_opt_loss"]),
     "actor entropy": ("actor/entropy", lambda r: r["policy_entropy_mean"]),
     "imagined action std": ("actor/action_std", lambda r: r["action_std"]),
     "imagined reward mean": ("actor/imag_reward_mean", lambda r: r["extr_reward_mean"]),
@@ -59,7 +59,7 @@ QUANTITIES = {
     "return scale": ("actor/return_scale", lambda r: r["extr_return_raw_std"] / r["extr_return_normed_std"] if r["extr_return_normed_std"] else math.nan),
     "advantage mean": ("actor/adv_mean", lambda r: r["adv_mean"]),
     "actor grad norm": ("actor/grad_norm", lambda r: r["actor_opt_grad_norm"]),
-    "critic loss": ("critic/loss", lambda r: r["extr_critic_critic_opt_loss"]),
+    "critic loss": ("critic_loss", lambda r: r["extr_critic_critic_opt_loss"]),
     "critic value mean": ("critic/value_mean", lambda r: r["extr_critic_mean"]),
     "critic grad norm": ("critic/grad_norm", lambda r: r["extr_critic_critic_opt_grad_norm"]),
 }

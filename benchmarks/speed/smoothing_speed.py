@@ -1,6 +1,6 @@
 """How fast is reward smoothing? Prints a markdown table; all rows measured in one run.
 
-    python benchmarks/smoothing_speed.py [--episodes 1000] [--steps 1000] [--repeats 7] [--threads 1]
+    python benchmarks/speed/smoothing_speed.py [--episodes 1000] [--steps 1000] [--repeats 7] [--threads 1]
 
 (a) Smoothing E episodes of T steps: RewardSmoother's batched path against scipy's own
     batched call on the same [E, T] array, a per-episode loop over

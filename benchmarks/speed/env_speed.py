@@ -7,9 +7,9 @@ torchrl env (``rand_action`` + ``step_and_maybe_reset``, so resets are
 included) for ``--seconds`` of wall time after one warm-up step, and reports
 agent steps/s and environment frames/s (agent steps x action repeat).
 
-    python benchmarks/env_speed.py                       # default set, ~2 minutes
-    python benchmarks/env_speed.py --envs hand dmc-walker-walk --seconds 5
-    python benchmarks/env_speed.py --modes state --json speeds.json
+    python benchmarks/speed/env_speed.py                       # default set, ~2 minutes
+    python benchmarks/speed/env_speed.py --envs hand dmc-walker-walk --seconds 5
+    python benchmarks/speed/env_speed.py --modes state --json speeds.json
 
 Speeds depend on the machine and on what else runs on it; state the machine
 and MUJOCO_GL (printed) with any number you quote.

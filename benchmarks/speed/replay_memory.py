@@ -3,7 +3,7 @@
 step) against ours (each observation once: ``("next", obs)`` per step plus one reset entry per
 episode, :mod:`dreamsmooth.backends.common.replay`).
 
-    python benchmarks/replay_memory.py --steps 4000 --episode 500
+    python benchmarks/speed/replay_memory.py --steps 4000 --episode 500
 
 Both buffers are filled from the same env (``spike-pixel``, 3 x 64 x 64 uint8 frames, random
 actions, ``--episode`` steps per episode) with Gaussian smoothing on write: torchrl's layout from

@@ -1,7 +1,7 @@
 """One full DreamerV3 update, timed side by side in one process: torchrl 0.15's own DreamerV3 stack
 against this project's backend (``dreamsmooth.backends.dreamer``), on CPU.
 
-    python benchmarks/dreamer_vs_torchrl.py [--size S|XS] [--threads 1] [--reps 5] \\
+    python benchmarks/speed/dreamer_vs_torchrl.py [--size S|XS] [--threads 1] [--reps 5] \\
         [--ours NAME:key=value,key=value ...] [--no-torchrl-wm] [--torchrl-reinforce] \\
         [--torchrl-breakdown N]
 

@@ -1,6 +1,6 @@
 """Replay checkpoints: torchrl's whole-buffer dump against the incremental ReplayLog, side by side.
 
-    python benchmarks/checkpoint_speed.py [--steps 20000] [--every 5000] [--capacity 20000] [--size 64]
+    python benchmarks/speed/checkpoint_speed.py [--steps 20000] [--every 5000] [--capacity 20000] [--size 64]
 
 A DreamerV3 replay (``backends.common.replay.make_replay`` with DreamerV3's windows, Gaussian smoothing on write) is filled
 with pixel steps (uint8 [3, size, size] observations at the root and in ``next``, as the backend

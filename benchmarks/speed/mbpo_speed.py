@@ -19,7 +19,7 @@ and its DMC sizes (cheetah-run: obs 17, action 6; 256 / 200). mbrl-lib must be i
 (``pip install --no-deps mbrl termcolor`` into an environment that has torch); without it only our
 numbers are printed, with the reason.
 
-    OMP_NUM_THREADS=1 python benchmarks/mbpo_speed.py [--threads 1] [--json out.json]
+    OMP_NUM_THREADS=1 python benchmarks/speed/mbpo_speed.py [--threads 1] [--json out.json]
 """
 
 from __future__ import annotations
