@@ -1,11 +1,17 @@
 """Incremental replay checkpoints (dreamsmooth.backends.common.replay_log): a checkpoint writes only
 the steps stored since the previous one, and a restored buffer equals the buffer that was saved
 (storage, write cursor, write count, and what it samples) also after the circular buffer wrapped,
-after a save that crashed before its checkpoint was swapped in, and into a larger buffer."""
+after a save that crashed before its checkpoint was swapped in, and into a larger buffer; readers
+(load_run) write and delete nothing, also beside a live run."""
 
 from __future__ import annotations
 
 import json
+import os
+import pathlib
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -15,10 +21,11 @@ from tensordict import TensorDict
 
 from dreamsmooth import RewardSmoother
 from dreamsmooth.backends.common import checkpoint
-from dreamsmooth.backends.common.replay_log import ReplayLog
+from dreamsmooth.backends.common.replay_log import ReplayLog, load_run
 from dreamsmooth.backends.common.agent import TrainSpec
 from dreamsmooth.backends.common.replay import make_replay
 
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 EPISODE = 50
 SIGMA = 2.0
 
@@ -62,7 +69,7 @@ def _run(run_dir, capacity: int, chunks: int, chunk: int = 37):
     sizes = []
     for c in range(chunks):
         rb.extend(_chunk(c * chunk, chunk))
-        before = sum(p.stat().st_size for p in log.directory.iterdir())
+        before = sum(p.stat().st_size for p in log.directory.iterdir()) if log.directory.is_dir() else 0
         checkpoint.save(run_dir, {"step": (c + 1) * chunk, "transform": transform.state_dict()}, buffers={"replay": log})
         sizes.append(sum(p.stat().st_size for p in log.directory.iterdir()) - before)
         log.prune()
@@ -192,3 +199,87 @@ def test_restore_into_a_larger_buffer(tmp_path):
     with pytest.raises(ValueError, match="capacity >= 1000"):
         rb4, _ = _buffer(100)
         checkpoint.load(tmp_path, buffers={"replay": ReplayLog(rb4, tmp_path / "replay_log")})
+
+
+# ---------------------------------------------------------------------------- readers are read-only
+def _tree(directory):
+    """{relative path: (size, mtime_ns)} of every file and folder under ``directory``."""
+    return {p.relative_to(directory).as_posix(): (p.stat().st_size if p.is_file() else -1, p.stat().st_mtime_ns)
+            for p in sorted(directory.rglob("*"))}
+
+
+def test_load_run_without_a_checkpoint_writes_and_deletes_nothing(tmp_path):
+    """A run killed before its first checkpoint leaves segments in replay_log/: a reader (load_run)
+    leaves them, and everything else, as it found them; the run that saves there removes them with
+    its first checkpoint (before writing its own segment) and lists only its own."""
+    rb, _, log, _ = _run(tmp_path / "killed", 200, 2)  # segments of a run ...
+    run_dir = tmp_path / "run"
+    (run_dir / "replay_log").mkdir(parents=True)
+    for seg in (tmp_path / "killed" / "replay_log").iterdir():  # ... whose checkpoints are gone
+        (run_dir / "replay_log" / seg.name).write_bytes(seg.read_bytes())
+    (run_dir / "replay_log" / "seg_000000000000074_000000000000111.pt.tmp").write_bytes(b"\0" * 10)
+    orphans = sorted(p.name for p in (run_dir / "replay_log").iterdir())
+    before = _tree(run_dir)
+    rb2, _ = _buffer(200)
+    state, log2 = load_run(run_dir, rb2)
+    assert state is None and len(rb2) == 0
+    assert _tree(run_dir) == before
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert load_run(empty, _buffer(200)[0])[0] is None and list(empty.iterdir()) == []  # not even a folder
+    # the writer: its first save removes the orphans, then writes and lists its own segment
+    rb2.extend(_chunk(0, 30))
+    checkpoint.save(run_dir, {"step": 30}, buffers={"replay": log2})
+    on_disk = sorted(p.name for p in (run_dir / "replay_log").iterdir())
+    stored = len(rb2)  # the steps the smoothing transform has written (it holds back the last few)
+    assert 0 < stored <= 30
+    assert on_disk == [f"seg_{0:015d}_{stored:015d}.pt"] and on_disk[0] not in orphans
+    rb3, _ = _buffer(200)
+    assert load_run(run_dir, rb3)[0]["step"] == 30
+    assert torch.equal(_all(rb3)["observation"].reshape(-1), torch.arange(stored).float())
+
+
+def _live_run_cmd(run_dir):
+    small = {"latent_dim": 32, "mlp_dim": 32, "enc_dim": 32, "num_channels": 8, "num_samples": 16, "num_elites": 4,
+             "num_pi_trajs": 2, "iterations": 1, "batch_size": 16, "seed_steps": 100, "pretrain_updates": 10,
+             "update_ratio": 0.1, "collect_steps": 10}
+    return [sys.executable, str(ROOT / "benchmarks" / "run.py"), "algo=tdmpc2", "env=spike", "+env.options.length=50",
+            "steps=600", "eval_every=600", "checkpoint_every=200", "progress=false", "threads=1", "device=cpu",
+            *[f"algo.{k}={v}" for k, v in small.items()], f"hydra.run.dir={run_dir}"]
+
+
+@pytest.mark.slow
+def test_a_polling_reader_beside_a_live_run_never_breaks_it(tmp_path):
+    """A reader calling load_run over and over on a run dir while benchmarks/run.py trains into it
+    (from before its first checkpoint to its end): the run finishes (rc 0) with all its steps, and
+    the reader saw its checkpoints."""
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+    run_dir = tmp_path / "run"
+    err = open(tmp_path / "err.txt", "w")
+    proc = subprocess.Popen(_live_run_cmd(run_dir), env={**os.environ, "OMP_NUM_THREADS": "1"},
+                            stdout=subprocess.DEVNULL, stderr=err)
+    polls_before_first, steps_seen, changing = 0, set(), 0
+    deadline = time.time() + 600
+    try:
+        while proc.poll() is None and time.time() < deadline:
+            try:
+                state, _ = load_run(run_dir, ReplayBuffer(storage=LazyTensorStorage(5000)))
+            except checkpoint.CheckpointError:  # a save rotated the generation being read: read again
+                changing += 1
+                continue
+            if state is None:
+                polls_before_first += 1
+            else:
+                steps_seen.add(int(state["step"]))
+                time.sleep(0.05)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(timeout=60)
+        err.close()
+    assert proc.returncode == 0, (tmp_path / "err.txt").read_text()[-3000:]
+    assert polls_before_first > 0 and steps_seen, (polls_before_first, steps_seen)
+    rb = ReplayBuffer(storage=LazyTensorStorage(5000))
+    state, _ = load_run(run_dir, rb)
+    assert state["step"] == 600

@@ -265,6 +265,65 @@ def test_data_from_a_run_dir_uses_its_raw_rewards(tmp_path):
                           "updates=1", "+env.options.length=30", *SMALL_MBPO), tmp_path / "too_many")
 
 
+@pytest.fixture(scope="module")
+def spike30_run(tmp_path_factory):
+    """A tiny MBPO run on spike with env option length=30 (its checkpoint records its identity)."""
+    from dreamsmooth.backends import registry
+
+    src = tmp_path_factory.mktemp("spike30") / "src"
+    small = OmegaConf.to_container(OmegaConf.from_dotlist(SMALL_MBPO).algo)
+    registry.train_fn("mbpo")(OmegaConf.create(dict(
+        algo={"name": "mbpo", "preset": "tiny", "learning_starts": 100, "collect_steps": 10, "update_ratio": 0.5,
+              **small},
+        env={"name": "spike", "options": {"length": 30}}, smooth={"kernel": "none"}, seed=0, steps=150,
+        eval_every=150, eval_episodes=1, checkpoint_every=150, device="cpu", logger="csv", threads=1)), src)
+    return src
+
+
+def test_data_from_a_run_of_another_env_or_env_options_is_refused_before_training(tmp_path, spike30_run):
+    """The study's env and env.options must be those the source run was trained on: a run on
+    spike(length=30) is not measured as spike(length=50) (rows labelled with the wrong env) nor
+    as another env (a shape error deep in the model); the error names both, nothing is trained."""
+    base = [f"data={spike30_run}", "episodes=3", "heldout=1", "updates=5", *SMALL_MBPO]
+    cases = [(["algo=mbpo", "env=spike", "+env.options.length=50"], ["'length': 30", "'length': 50"]),
+             (["algo=mbpo", "env=spike"], ["'length': 30", "env.options {}"]),
+             (["algo=mbpo", "env=dmc-cartpole-balance"], ["env spike", "env dmc-cartpole-balance"])]
+    for i, (over, named) in enumerate(cases):
+        out = tmp_path / str(i)
+        with pytest.raises(harness.ConfigError) as err:
+            rp.study(make_cfg(*over, *base), out)
+        assert str(spike30_run) in str(err.value) and all(n in str(err.value) for n in named), str(err.value)
+        assert not (out / "rates.csv").exists() and not (out / "config.yaml").exists()
+    rp.study(make_cfg("algo=mbpo", "env=spike", "+env.options.length=30", *base), tmp_path / "same")  # the same env
+    assert (tmp_path / "same" / "rates.csv").exists()
+
+
+def test_the_source_env_is_read_from_config_yaml_without_a_recorded_identity(tmp_path):
+    from dreamsmooth.backends.common import checkpoint
+
+    src = tmp_path / "src"
+    checkpoint.save(src, {"step": 1})  # a checkpoint that records no identity
+    base = ["algo=mbpo", "env=spike", "+env.options.length=50", f"data={src}", *SMALL_MBPO]
+    with pytest.raises(harness.ConfigError, match="neither its checkpoint nor a config.yaml"):
+        rp.study(make_cfg(*base), tmp_path / "a")
+    OmegaConf.save(OmegaConf.create({"env": {"name": "spike", "options": {"length": 30}}}), src / "config.yaml")
+    with pytest.raises(harness.ConfigError) as err:
+        rp.study(make_cfg(*base), tmp_path / "b")
+    assert str(src / "config.yaml") in str(err.value) and "'length': 30" in str(err.value)
+
+
+def test_cli_refuses_data_of_another_env_with_a_config_error(tmp_path, spike30_run):
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, str(BENCH / "reward_prediction.py"), "algo=mbpo", "env=spike",
+                           f"data={spike30_run}", f"hydra.run.dir={tmp_path / 'study'}"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert f"config error: data={spike30_run}" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "study" / "rates.csv").exists()
+
+
 def test_bad_config_names_the_key(tmp_path):
     with pytest.raises(harness.ConfigError, match="heldout"):
         rp.study(make_cfg("algo=mbpo", "env=spike", "episodes=3", "heldout=3"), tmp_path)

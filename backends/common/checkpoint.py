@@ -19,8 +19,10 @@ files and says what to do. Every error of loading a file names the file.
 
 :func:`save` writes the complete new generation into ``checkpoint.tmp/`` (fsynced), then renames
 ``checkpoint`` to ``checkpoint.gen<its number>`` and ``checkpoint.tmp`` to ``checkpoint``, then
-removes the generations beyond ``keep`` (oldest first; unreadable ones count as the oldest). A
-crash at any point leaves every earlier generation whole. Segments listed by any kept generation
+removes the generations older than the ``keep`` newest intact ones (intact: a readable manifest
+and every listed file of its listed size; a damaged generation never counts as one of them, so
+resuming past a damaged newest generation never costs an intact one). A crash at any point
+leaves every earlier generation whole. Segments listed by any kept generation
 are never pruned (:func:`listed_files`).
 
 Checks of :func:`exists` / :func:`saved_step` are cheap (the manifest parses, every listed file has
@@ -30,6 +32,13 @@ file once for its checksum (about 1-2 GB/s) before loading it.
 Checkpoints written before manifests existed (``checkpoint/`` and ``checkpoint.old/`` without
 ``manifest.json``, and without the format marker that ``meta.json`` now carries) are still loaded,
 unverified and with a warning, when no generation in the run dir has a manifest.
+
+Loading never runs code: ``state.pt`` is read with ``torch.load(weights_only=True)`` and the
+allow-list of :mod:`.safe_load`; a file holding any other type (a checksum does not say who wrote
+it) raises :class:`UnsafeCheckpointError` naming the file and the type, and no older generation
+is loaded in its place. The state must therefore hold only tensors, containers, numbers, strings,
+NumPy arrays of plain dtypes and the types of :data:`.safe_load.SAFE_GLOBALS` (``state_dict()``
+outputs, :func:`rng_state`).
 
 Convention: ``state["step"]`` is the env step the checkpoint was taken at (the harness reads it
 to resume the progress bar; pass it to ``RunLogger(..., resume=True, resume_step=...)``).
@@ -53,6 +62,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from . import safe_load
+
 CHECKPOINT = "checkpoint"
 STATE = "state.pt"
 META = "meta.json"
@@ -66,6 +77,11 @@ _LEGACY_OLD = CHECKPOINT + ".old"  # the previous version's swap leftover
 
 class CheckpointError(RuntimeError):
     """No usable checkpoint: the message names the damaged file(s) and what to do."""
+
+
+class UnsafeCheckpointError(CheckpointError):
+    """A checkpoint file holds a type that no checkpoint of this project holds (loading it could
+    run code): refused, and no older generation is loaded in its place."""
 
 
 class CheckpointWarning(UserWarning):
@@ -301,12 +317,22 @@ def save(run_dir, state: dict, buffers: Mapping | None = None, keep: int = KEEP)
         os.replace(final, aside)
     os.replace(tmp, final)
     _fsync_dir(run_dir)
-    # rotate: keep the `keep` newest (the new one included); damaged ones go first
-    ranked = sorted(generations(run_dir), key=lambda g: g.problem is not None)
-    for g in ranked[keep:]:
-        _remove(g.path)
+    _rotate(run_dir, keep)
     _fsync_dir(run_dir)
     return final
+
+
+def _rotate(run_dir: pathlib.Path, keep: int) -> None:
+    """Delete the generations older than the ``keep`` newest intact ones (the one just written
+    among them). A damaged generation (:func:`_verify`'s size check) never counts as one of
+    the ``keep``; one newer than the oldest of them is left in place (its files may still be
+    restored from a backup) until enough intact generations are newer."""
+    intact = 0
+    for g in generations(run_dir):  # newest first
+        if intact >= keep:
+            _remove(g.path)
+        elif _verify(run_dir, g, full=False) is None:
+            intact += 1
 
 
 def _remove(path: pathlib.Path) -> None:
@@ -357,8 +383,11 @@ def _reset(buffer) -> bool:
 
 
 def _advice(run_dir: pathlib.Path) -> str:
-    return (f"restore the damaged file(s) from a backup, or start over: use a new run dir, or move "
-            f"{run_dir}/checkpoint* and {run_dir}/replay_log aside (the metrics and curves stay)")
+    # every way out keeps the run's files: moving only the checkpoints aside would restart the run
+    # from step 0 over its metrics.csv
+    return (f"restore the damaged file(s) from a backup, or start over without losing this run's files: use a "
+            f"new run dir, or (benchmarks/run.py) pass resume=restart, which moves everything in {run_dir} "
+            f"into {run_dir}/archive/<time>/ and starts a new run there")
 
 
 def load(run_dir, buffers: Mapping | None = None, map_location="cpu") -> dict | None:
@@ -377,6 +406,8 @@ def load(run_dir, buffers: Mapping | None = None, map_location="cpu") -> dict | 
             if problem is None:
                 try:
                     state = _load_generation(g, buffers, map_location)
+                except UnsafeCheckpointError:
+                    raise
                 except CheckpointError as e:
                     if not _still_there(g):
                         moved = True
@@ -406,9 +437,11 @@ def load(run_dir, buffers: Mapping | None = None, map_location="cpu") -> dict | 
 def _load_generation(g: Generation, buffers: Mapping | None, map_location) -> dict:
     path = g.path / STATE
     try:
-        state = torch.load(path, map_location=map_location, weights_only=False)
+        state = safe_load.load(path, map_location=map_location, what="checkpoint state")
     except FileNotFoundError:
         raise CheckpointError(f"{path} is missing") from None
+    except safe_load.UnsafeFileError as e:
+        raise UnsafeCheckpointError(str(e)) from None
     except Exception as e:  # noqa: BLE001 - torch names neither the file nor the cause
         raise CheckpointError(f"{path} cannot be loaded ({type(e).__name__}: {e}); it is truncated or "
                               "corrupted") from e
@@ -416,6 +449,10 @@ def _load_generation(g: Generation, buffers: Mapping | None, map_location) -> di
         bdir = _buffer_dir(g.path, name)
         if not bdir.exists():
             raise CheckpointError(f"checkpoint {g.path} has no buffer {name!r} ({bdir} is missing)")
+        try:
+            safe_load.refuse_pickled_files(bdir, "replay buffer dump")  # what torchrl would unpickle
+        except safe_load.UnsafeFileError as e:
+            raise UnsafeCheckpointError(str(e)) from None
         try:
             buffer.loads(str(bdir))
         except (CheckpointError, ValueError):  # damage (named), or a buffer that does not fit

@@ -32,7 +32,11 @@ Sources (``path``):
   ``reward_source``    ``[T]`` int        optional (default 0): which sparse reward fired
   ==================== ================== =====================================================
 
-  The last step is stored as done (truncated unless terminated).
+  The last step is stored as done (truncated unless terminated). The file is read with
+  ``torch.load(weights_only=True)`` (:mod:`.safe_load`): tensors, numpy arrays of plain dtypes,
+  lists, dicts, numbers; a file holding any other type is refused
+  (:class:`~.safe_load.UnsafeFileError`, a ``ValueError`` naming the file and the type), and nothing
+  in it runs.
 
 Inserted entries follow :mod:`.collect`'s layout exactly (keys, dtypes and shapes from the env's
 specs), in their own replay stream ``stream_id = num_envs`` (after the envs' streams), with episode
@@ -49,7 +53,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
-from . import checkpoint
+from . import checkpoint, safe_load
 from .agent import IS_INIT
 from .replay import EPISODE_KEY, RESET_ID_OFFSET, RESET_KEY, STEP_KEY, STREAM_KEY, TRAJ_KEY, stored_transitions
 from .replay_log import LIST_FILE, ReplayLog
@@ -148,7 +152,9 @@ def save(path, episodes: list[dict]) -> pathlib.Path:
 
 def _from_file(path: pathlib.Path, obs_keys) -> list[dict]:
     try:
-        raw = torch.load(path, map_location="cpu", weights_only=False)
+        raw = safe_load.load(path, map_location="cpu", what="demonstrations file")
+    except safe_load.UnsafeFileError:
+        raise
     except Exception as e:  # noqa: BLE001 - name the file
         raise ValueError(f"demonstrations: {path} cannot be loaded with torch.load ({type(e).__name__}: {e})") from e
     if isinstance(raw, dict):

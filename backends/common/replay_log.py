@@ -24,11 +24,19 @@ Integrity: each segment's size and sha256 are taken when it is written and liste
 ``log.json`` (``files``) and, through :meth:`manifest_files`, in the checkpoint's manifest, which
 :func:`.checkpoint.load` verifies before trusting the checkpoint. :meth:`loads` checks the listing
 itself (a damaged or inconsistent ``log.json``, a missing, truncated or wrong-length segment) and
-every error names the file.
+every error names the file. Segments are read with ``torch.load(weights_only=True)``
+(:mod:`.safe_load`): one holding anything but a TensorDict of tensors raises
+:class:`~.checkpoint.UnsafeCheckpointError` naming it; loading runs no code.
+
+Readers (:func:`load_run`, :meth:`ReplayLog.loads`) write and delete nothing: a reader beside a
+live run never removes what that run is writing. Only the run that saves (holding its run lock,
+:mod:`.run_lock`) deletes files: :meth:`ReplayLog.dumps` (its first call removes the segments no
+kept checkpoint lists, e.g. those of a run killed before its first checkpoint) and :meth:`prune`.
 
 OUR OWN CODE: torchrl 0.15 has no incremental dump of a buffer (its checkpointers write whole
-storages). Writes go through ``rb._extend`` (torchrl's write path without the write transforms:
-the steps are already transformed) with the writer's ``_cursor`` / ``_write_count`` set first.
+storages). Writes go through :func:`.torchrl_private.extend_untransformed` (torchrl's write path
+without the write transforms: the steps are already transformed) after
+:func:`.torchrl_private.set_write_position` has set the writer's slot and count.
 """
 
 from __future__ import annotations
@@ -37,11 +45,10 @@ import json
 import os
 import pathlib
 import re
-import shutil
 
 import torch
 
-from . import checkpoint
+from . import checkpoint, safe_load, torchrl_private
 
 LIST_FILE = "log.json"
 _SEGMENT = re.compile(r"^seg_(\d+)_(\d+)\.pt$")
@@ -66,13 +73,13 @@ class ReplayLog:
     Args:
         rb: the buffer; its capacity is ``rb.storage.max_size`` steps.
         directory: where the segments live, outside the checkpoint directory (e.g.
-            ``run_dir / "replay_log"``); created if missing.
+            ``run_dir / "replay_log"``); created by the first :meth:`dumps` (loading writes nothing).
     """
 
     def __init__(self, rb, directory):
         self.rb = rb
         self.directory = pathlib.Path(directory)
-        self.directory.mkdir(parents=True, exist_ok=True)
+        self._cleaned = False  # whether dumps() has removed the segments no checkpoint lists
         self._segments: list[tuple[int, int]] = []  # (first, end) in write order, as on disk
         self._files: dict[tuple[int, int], dict] = {}  # segment -> {"size", "sha256"}
         self._listed: list[tuple[int, int]] = []  # the segments the last dumps() listed
@@ -88,13 +95,15 @@ class ReplayLog:
     @property
     def written(self) -> int:
         """Steps ever written to the buffer (torchrl's write count)."""
-        return int(self.rb._writer._write_count)
+        return int(self.rb.write_count)
 
     def _path(self, first: int, end: int) -> pathlib.Path:
         return self.directory / _segment_name(first, end)
 
     def _on_disk(self) -> list[tuple[int, int]]:
         found = []
+        if not self.directory.is_dir():
+            return found
         for p in self.directory.iterdir():
             m = _SEGMENT.match(p.name)
             if m:
@@ -105,7 +114,16 @@ class ReplayLog:
     def dumps(self, path) -> None:
         """Append the steps written since the previous call as a segment (fsynced), then write
         the list of the segments holding the buffer's current content to ``path/log.json``.
-        (Called by :func:`.checkpoint.save` with a path inside the new checkpoint.)"""
+        (Called by :func:`.checkpoint.save` with a path inside the new checkpoint.) The first call
+        also removes the files no kept checkpoint lists (a run killed before its first checkpoint
+        leaves its segments behind): only the run that saves calls it, under its run lock."""
+        path = pathlib.Path(path)
+        # path is <run_dir>/checkpoint.tmp/buffer_<name>: the checkpoints that list segments
+        run_dir = path.resolve().parent.parent
+        self.directory.mkdir(parents=True, exist_ok=True)
+        if not self._cleaned:
+            self._remove_unlisted(run_dir)
+            self._cleaned = True
         written, capacity = self.written, self.capacity
         last = self._segments[-1][1] if self._segments else 0
         if written < last:
@@ -131,7 +149,6 @@ class ReplayLog:
         for seg in needed:  # segments listed by a checkpoint written before checksums existed
             if seg not in self._files:
                 self._files[seg] = checkpoint.digest(self._path(*seg))
-        path = pathlib.Path(path)
         path.mkdir(parents=True, exist_ok=True)
         listing = {
             "written": written, "held": held, "capacity": capacity, "offset": self.offset,
@@ -143,8 +160,17 @@ class ReplayLog:
             f.flush()
             os.fsync(f.fileno())
         self._listed = needed
-        # path is <run_dir>/checkpoint.tmp/buffer_<name>: the checkpoints that list segments
-        self._run_dir = path.resolve().parent.parent
+        self._run_dir = run_dir
+
+    def _remove_unlisted(self, run_dir: pathlib.Path) -> None:
+        """Delete the segment files (and half-written ``.tmp`` ones) that neither this log holds nor
+        any checkpoint generation of ``run_dir`` lists."""
+        kept = checkpoint.listed_files(run_dir)
+        for s in self._on_disk():
+            if s not in self._segments and self._path(*s).resolve() not in kept:
+                self._path(*s).unlink(missing_ok=True)
+        for tmp in self.directory.glob("seg_*.pt.tmp"):
+            tmp.unlink(missing_ok=True)
 
     def manifest_files(self) -> dict[pathlib.Path, dict]:
         """The segments the last :meth:`dumps` listed, with their size and sha256 (for the
@@ -196,6 +222,10 @@ class ReplayLog:
             if not path.is_dir() or not any(path.iterdir()):
                 raise checkpoint.CheckpointError(f"{path} holds neither a replay log listing ({LIST_FILE}) nor a "
                                                  "torchrl buffer dump")
+            try:
+                safe_load.refuse_pickled_files(path, "replay buffer dump")  # torchrl would unpickle them
+            except safe_load.UnsafeFileError as e:
+                raise checkpoint.UnsafeCheckpointError(str(e)) from None
             self.rb.loads(str(path))
             self._segments = []
             return
@@ -247,18 +277,19 @@ class ReplayLog:
         capacity = self.capacity
         held = listing["held"]
         if held > capacity:
+            step = checkpoint.Generation(path.parent, 0).step  # the agent step the run reached (its meta.json)
             raise ValueError(
                 f"the checkpoint's buffer held {held} steps; a buffer of capacity {capacity} cannot "
-                f"take them (use a capacity >= {saved_capacity})"
+                f"take them: the run reached agent step {step}, more than this run's budget makes room for; "
+                f"resume it with steps>={step} (the replay's capacity grows with steps; a capacity >= {saved_capacity} "
+                "takes them), or use a new run dir"
             )
         # files not listed (from a save that did not complete) are left for prune(): this may be a
         # reader of a live run, whose next checkpoint is about to list them
         start = written - held
         self.offset = listing["offset"] if capacity == saved_capacity else start
         expected = start
-        writer = self.rb._writer
-        writer._cursor = (start - self.offset) % capacity
-        writer._write_count = start
+        torchrl_private.set_write_position(self.rb, (start - self.offset) % capacity, start)
         known = {}
         for first, end in segments:
             file = self._path(first, end)
@@ -279,7 +310,9 @@ class ReplayLog:
                     f"{what} has {size} bytes, not {known[(first, end)]['size']}: it is truncated or was "
                     "overwritten; restore the file, or start over in a new run dir")
             try:
-                data = torch.load(file, weights_only=False)
+                data = safe_load.load(file, what="replay log segment")
+            except safe_load.UnsafeFileError as e:
+                raise checkpoint.UnsafeCheckpointError(f"{e} (listed by {path / LIST_FILE})") from None
             except Exception as e:  # noqa: BLE001 - torch names neither the file nor the cause
                 raise checkpoint.CheckpointError(
                     f"{what} cannot be loaded ({type(e).__name__}: {e}): it is truncated or corrupted; restore "
@@ -289,7 +322,7 @@ class ReplayLog:
                     f"{what} holds {len(data) if hasattr(data, '__len__') else '?'} steps, its name says "
                     f"{end - first}: it was overwritten by another run; start over in a new run dir")
             lo = max(first, expected) - first
-            self.rb._extend(data[lo:])
+            torchrl_private.extend_untransformed(self.rb, data[lo:])
             expected = end
         if expected != written:
             raise checkpoint.CheckpointError(
@@ -302,11 +335,10 @@ class ReplayLog:
 def load_run(run_dir, rb, map_location="cpu") -> tuple[dict | None, ReplayLog]:
     """A run's checkpoint state (``None`` if it has none) with ``rb`` refilled from its replay log,
     and the :class:`ReplayLog` to save through (``run_dir/replay_log``). The checkpoint is read
-    once. Without a checkpoint, segments an earlier run left in that folder are removed."""
+    once. Read-only: nothing in ``run_dir`` is written or deleted, so it is safe beside the live
+    run that writes it (segments a run killed before its first checkpoint left behind are removed
+    by the first :meth:`ReplayLog.dumps` of the run that saves there)."""
     run_dir = pathlib.Path(run_dir)
     log = ReplayLog(rb, run_dir / "replay_log")
     state = checkpoint.load(run_dir, buffers={"replay": log}, map_location=map_location)
-    if state is None:
-        shutil.rmtree(log.directory, ignore_errors=True)
-        log = ReplayLog(rb, run_dir / "replay_log")
     return state, log
