@@ -23,10 +23,10 @@ from __future__ import annotations
 import pathlib
 from collections.abc import Mapping
 
-from .config import cfg_get
+from .config import ReplayConfig, cfg_get
 
-#: ``replay.*`` values of a config that does not set them (benchmarks/conf/config.yaml, sparse_sampler.from_config)
-REPLAY_DEFAULTS = {"oversample_sparse": 0.0, "sparse_threshold": 50.0, "sparse_reward": "smoothed"}
+#: ``replay.*`` values of a config that does not set them (their one definition: config.ReplayConfig)
+REPLAY_DEFAULTS = ReplayConfig().as_dict()
 #: the file the harness writes beside the checkpoint (benchmarks/run.py)
 CONFIG_FILE = "config.yaml"
 
@@ -90,7 +90,9 @@ def mismatch_message(run_dir, diff: list[tuple[str, object, object]], what: str 
     if diff and diff[0][0] == "algo.name":
         head = (f"{run_dir}'s checkpoint was written by algo {diff[0][1]!r}, not by this run's algo "
                 f"{diff[0][2]!r} ({details})")
-    return f"{head}: resuming would continue that run under this run's settings; " + _way_out(run_dir, diff)
+    why = ("resuming would mix two smoothings in one replay buffer" if any(k.startswith("smooth.") for k, _, _ in diff)
+           else "resuming would continue that run under this run's settings")
+    return f"{head}: {why}; " + _way_out(run_dir, diff)
 
 
 def check_resume(state: Mapping, cfg, run_dir) -> None:
