@@ -5,7 +5,7 @@
     registry.train_fn("tdmpc2")(cfg, run_dir)
 
 Adding a backend is one line here plus its package (an agent behind
-:mod:`dreamsmooth.backends.common.agent`, its networks and presets) and its Hydra group
+:mod:`dreamsmooth.backends.common.agent`, checked when it is built, its networks and presets) and its Hydra group
 ``benchmarks/conf/algo/<name>.yaml``; ``tests/test_backends.py`` then runs the whole parametrised
 suite for it.
 """
@@ -47,5 +47,11 @@ def train_fn(name: str):
 
 
 def build_agent(name: str, cfg, env, device):
-    """The agent of backend ``name`` for ``cfg`` and an env like ``env``, on ``device``."""
-    return module(name).build_agent(cfg, env, device)
+    """The agent of backend ``name`` for ``cfg`` and an env like ``env``, on ``device``; checked
+    against the agent protocol (:func:`~dreamsmooth.backends.common.agent.check_agent`: a missing
+    method raises ``TypeError`` naming it and the backend)."""
+    from dreamsmooth.backends.common.agent import check_agent
+
+    agent = module(name).build_agent(cfg, env, device)
+    check_agent(agent, name)
+    return agent

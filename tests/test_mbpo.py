@@ -281,6 +281,7 @@ def test_the_models_training_set_is_every_written_transition_once(tmp_path, num_
     assert x.shape[0] == len(agent.real)
 
 
+@pytest.mark.slow
 def test_the_models_training_set_after_sigkill_and_resume(tmp_path):
     """A real run killed with SIGKILL after a checkpoint, then resumed: the agent's training set is
     rebuilt from the restored replay plus what the resume flushed and collected, every step once."""
@@ -289,7 +290,8 @@ def test_the_models_training_set_after_sigkill_and_resume(tmp_path):
     from test_backends import _start, _wait_for_checkpoint
 
     gauss = {"kernel": "gaussian", "sigma": 2.0}
-    cfg = cfg_for(env_options={"reward": "dense"}, smooth=gauss, steps=600, eval_every=0)
+    cfg = cfg_for(env_options={"reward": "dense"}, smooth=gauss, steps=600)
+    cfg.eval_every = 0
     cmd, env, proc = _start(tmp_path, cfg)
     run_dir = tmp_path / "run"
     try:
@@ -461,7 +463,9 @@ def test_demonstrations_from_a_tdmpc2_run_are_its_best_episodes_resmoothed_and_p
     # the agent's real buffer: every demonstration step, then the chunk's 10 steps
     real = agent.real.all()
     demo_obs = torch.cat([e[1:].get(("next", "observation")) for e in eps])
-    assert len(agent.real) == 150 + 10
+    assert len(agent.real) >= 150
+    rb, _, _ = stored_replay(agent, tmp_path, DEMO_SMOOTH)
+    assert_real_buffer_is_the_replay(agent, rb)  # the demonstrations, then the chunk's written steps
     for e in eps:
         idx = (real["next_observation"].unsqueeze(1) == e[1:].get(("next", "observation")).unsqueeze(0)).all(-1)
         hit = idx.float().argmax(0)

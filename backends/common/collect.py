@@ -27,7 +27,7 @@ from torchrl.envs.utils import step_mdp
 
 from dreamsmooth import RewardSmoother
 
-from .agent import IS_INIT
+from .agent import IS_INIT, LoopClock
 from .replay import EPISODE_KEY, RESET_ID_OFFSET, RESET_KEY, STEP_KEY, STREAM_KEY, TRAJ_KEY
 
 #: ``("next", k)`` entries stored for every step besides the observations.
@@ -51,10 +51,13 @@ class EnvStepper:
     ``collect(n)`` returns, per env, the entries of its ``n`` steps (a ``[m]`` TensorDict, ``m``
     = ``n`` plus one reset entry per episode that began) and the episodes that finished, each
     ``{"return": raw return, "return_smoothed": smoother's return, "length": steps}``.
+    ``clock``: the loop's :class:`~.agent.LoopClock`, ticked ``len(envs)`` agent steps after each
+    lockstep step, so the agent's clock is current inside a chunk.
     """
 
-    def __init__(self, envs, agent, obs_keys, smoother: RewardSmoother):
+    def __init__(self, envs, agent, obs_keys, smoother: RewardSmoother, clock: LoopClock | None = None):
         self.envs, self.agent, self.obs_keys, self.smoother = list(envs), agent, list(obs_keys), smoother
+        self.clock = clock
         n = len(self.envs)
         self.tds: list[TensorDictBase | None] = [None] * n
         self.state = agent.initial_state(n)
@@ -137,4 +140,6 @@ class EnvStepper:
                     self.tds[i] = None
                 else:
                     self.tds[i] = step_mdp(td, exclude_action=True)
+            if self.clock is not None:
+                self.clock.tick(len(self.envs))
         return [torch.stack(e, 0) for e in entries if e], finished

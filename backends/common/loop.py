@@ -207,9 +207,9 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
         demo_batch = demos.insert(rb, envs[0], demo_episodes, spec.obs_keys, stream=num_envs)
         if observe is not None:
             observed(stored_entries(rb))
-        observe = getattr(agent, "observe_demonstrations", None)
-        if observe is not None:
-            observe(demo_batch.to(device))
+        observe_demos = getattr(agent, "observe_demonstrations", None)
+        if observe_demos is not None:
+            observe_demos(demo_batch.to(device))
         print(f"{len(demo_episodes)} demonstration episodes ({len(demo_batch)} steps, raw returns "
               f"{min(map(demos.raw_return, demo_episodes)):.1f}..{max(map(demos.raw_return, demo_episodes)):.1f}) "
               f"from {demo_source.path}", flush=True)

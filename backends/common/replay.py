@@ -47,6 +47,7 @@ from dreamsmooth import RewardSmoother, RewardSmoothing
 
 from .agent import PRIORITY_WEIGHT, TrainSpec
 from .sparse_sampler import SparseOversampling, SparseOversamplingSampler
+from .torchrl_private import write_cursor
 
 TRAJ_KEY = ("collector", "traj_ids")
 STREAM_KEY = "stream_id"
@@ -195,3 +196,77 @@ def stored_transitions(rb, obs_keys) -> TensorDictBase:
 def stored_steps(data: TensorDictBase) -> TensorDictBase:
     """The step entries of stored data (reset entries dropped)."""
     return data[~data.get(RESET_KEY).reshape(data.shape)]
+
+
+def stored_entries(rb: ReplayBuffer) -> TensorDictBase:
+    """Every entry the replay holds, oldest first (a full circular storage starts at its write
+    cursor), as stored."""
+    n, capacity = len(rb), int(rb.storage.max_size)
+    idx = torch.arange(n)
+    if n >= capacity:
+        idx = (idx + write_cursor(rb)) % capacity  # torchrl's round-robin writer: the next slot to overwrite
+    return rb.storage.get(idx)
+
+
+def written_entries(rb: ReplayBuffer, index) -> TensorDictBase | None:
+    """The entries ``rb.extend`` just wrote, read back from the storage at the ``index`` it
+    returned (``None`` if it wrote nothing, e.g. the smoothing transform held every step back)."""
+    index = torch.as_tensor(index).reshape(-1)
+    if index.numel() == 0:
+        return None
+    return rb.storage.get(index)
+
+
+class TransitionTracker:
+    """Turns the entries the replay writes, in write order, into the transitions ``update``
+    receives (the agent's ``observe`` hook): ``[N]`` steps with their root observations rebuilt
+    from the entry before them in their stream, reset entries dropped.
+
+    Each stream's entries are written in its own order (``stream_step`` + 1 each), so the entry
+    before a step is the stream's last entry written before it; the tracker keeps that entry's
+    ``("next", obs)`` per stream. A step whose stream has no such entry (the oldest stored step of
+    a replay that wrapped around, its predecessor overwritten) is dropped. An entry that does not
+    follow its stream's last one raises ``RuntimeError``: written out of order, the root
+    observation would be another step's.
+    """
+
+    def __init__(self, obs_keys):
+        self.obs_keys = tuple(obs_keys)
+        self._last: dict[int, tuple[int, dict[str, torch.Tensor]]] = {}  # stream -> (stream_step, next obs)
+
+    def __call__(self, entries: TensorDictBase | None) -> TensorDictBase | None:
+        """The transitions of ``entries`` ``[m]`` (write order); ``None`` if there are none."""
+        if entries is None or entries.numel() == 0:
+            return None
+        entries = entries.reshape(-1)
+        streams = entries.get(STREAM_KEY).reshape(-1).long()
+        steps = entries.get(STEP_KEY).reshape(-1).long()
+        reset = entries.get(RESET_KEY).reshape(-1).bool()
+        nxt = {k: entries.get(("next", k)) for k in self.obs_keys}
+        root = {k: v.clone() for k, v in nxt.items()}  # reset entries: their own (reset) observation
+        known = reset.clone()
+        for s in torch.unique(streams).tolist():
+            pos = torch.nonzero(streams == s).reshape(-1)
+            st = steps[pos]
+            prev = self._last.get(s)
+            if bool((st.diff() != 1).any()) or (prev is not None and int(st[0]) != prev[0] + 1):
+                raise RuntimeError(f"replay stream {s}: entries written out of order (stream steps "
+                                   f"{[prev[0]] if prev else []} then {st.tolist()[:8]}...); cannot rebuild "
+                                   "their root observations")
+            step_pos, step_rows = pos[1:], ~reset[pos[1:]]
+            for k in self.obs_keys:
+                root[k][step_pos[step_rows]] = nxt[k][pos[:-1]][step_rows]
+                if prev is not None and not bool(reset[pos[0]]):
+                    root[k][pos[0]] = prev[1][k]
+            known[step_pos] = True
+            if prev is not None:
+                known[pos[0]] = True
+            last = int(pos[-1])
+            self._last[s] = (int(st[-1]), {k: nxt[k][last].clone() for k in self.obs_keys})
+        keep = known & ~reset
+        if not bool(keep.any()):
+            return None
+        out = entries[keep]
+        for k in self.obs_keys:
+            out.set(k, root[k][keep])
+        return out

@@ -9,7 +9,7 @@ jannerm/mbpo and facebookresearch/mbrl-lib (no code copied).
 Modules: :mod:`.ensemble` (probabilistic ensemble: 7 Gaussian swish MLPs, learned log-variance
 bounds, NLL + weight decay, held-out early stopping, 5 elites), :mod:`.buffers` (agent-side real
 copy and model buffer, rollout-length schedule), :mod:`.agent` (the loop's agent protocol: SAC on
-torchrl's ``SACLoss``, model training and rollouts on the agent's own clock inside ``update``,
+torchrl's ``SACLoss``, model training and rollouts on the loop's clock inside ``update``,
 reward predictions, checkpoints), :mod:`.presets` (``paper``: Table 3 + jannerm defaults, and
 ``tiny``).
 
@@ -18,11 +18,8 @@ naming the observation keys it has. Continuous, bounded actions only.
 
 Deviations from jannerm/mbpo (each stated where it is implemented):
 
-* the model's real data is the agent's deduplicated copy of the transitions the loop samples for
-  ``update`` (the protocol gives no handle on the loop's replay), not the whole replay;
-* model training and rollouts run on the agent's clock (``learning_starts + updates /
-  update_ratio`` agent steps), epochs of ``epoch_length`` agent steps (not frames) counted from the
-  end of the random steps;
+* model training and rollouts run on the loop's clock in agent steps (not frames), epochs of
+  ``epoch_length`` agent steps counted from the end of the random steps;
 * model targets are standardised as well as inputs; model rollouts never terminate (no per-env
   termination functions); one SAC update per loop update, ``update_ratio`` (G) per agent step.
 

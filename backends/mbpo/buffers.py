@@ -3,10 +3,10 @@
 * :class:`TransitionBuffer`: a circular buffer of flat transitions (``observation``, ``action``,
   ``reward``, ``next_observation``, ``terminated``), allocated lazily, growing by doubling up to its
   capacity, resizable (keeping the newest), checkpointed with its filled part only.
-* The agent holds two: the *real* copy (the transitions the loop hands to ``update``, read from the
-  loop's replay, whose ``("next", "reward")`` is already smoothed; deduplicated by stream and stream
-  step, see :class:`SeenSteps`) for model training and rollout start states, and the *model* buffer
-  of model rollouts (the model's own reward predictions, never passed through smoothing).
+* The agent holds two: the *real* buffer (every transition the loop's replay writes, handed over
+  once each by the loop's ``observe`` hook; ``("next", "reward")`` already smoothed) for model
+  training and rollout start states, and the *model* buffer of model rollouts (the model's own
+  reward predictions, never passed through smoothing).
 """
 
 from __future__ import annotations
@@ -112,36 +112,3 @@ class TransitionBuffer:
         if state["data"]:
             self.add(**{k: v.to(self.device) for k, v in state["data"].items()})
 
-
-class SeenSteps:
-    """Which replay steps ``(stream_id, stream_step)`` the agent has already copied: one growing
-    bool row per stream, so a transition sampled again is not stored twice."""
-
-    def __init__(self, device):
-        self.device = torch.device(device)
-        self.bits = torch.zeros(0, 0, dtype=torch.bool, device=self.device)
-
-    def new(self, stream: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
-        """Mask of the first occurrence of each not-yet-seen ``(stream, step)``; marks them seen."""
-        stream, step = stream.reshape(-1).long(), step.reshape(-1).long()
-        rows, cols = int(stream.max()) + 1, int(step.max()) + 1
-        if rows > self.bits.shape[0] or cols > self.bits.shape[1]:
-            grown = torch.zeros(max(rows, self.bits.shape[0]), max(cols, 2 * self.bits.shape[1], 1024),
-                                dtype=torch.bool, device=self.device)
-            grown[: self.bits.shape[0], : self.bits.shape[1]] = self.bits
-            self.bits = grown
-        key = stream * self.bits.shape[1] + step
-        uniq, inverse = torch.unique(key, return_inverse=True)
-        first = torch.full((uniq.numel(),), key.numel(), dtype=torch.long, device=self.device)
-        first = first.scatter_reduce(0, inverse, torch.arange(key.numel(), device=self.device), reduce="amin")
-        mask = torch.zeros(key.numel(), dtype=torch.bool, device=self.device)
-        mask[first] = True
-        mask &= ~self.bits[stream, step]
-        self.bits[stream[mask], step[mask]] = True
-        return mask
-
-    def state_dict(self) -> dict:
-        return {"bits": self.bits.clone()}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.bits = state["bits"].to(self.device, torch.bool).clone()
