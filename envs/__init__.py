@@ -22,7 +22,11 @@ See envs/README.md for each family's protocol, observation/action specs,
 reward sources and measured speeds.
 """
 
+from .quiet import silence_third_party as _silence_third_party
 from .rendering import configure_gl as _configure_gl
+
+# gym's notice, dm_control's absl and torchrl's INFO lines: off before anything imports them.
+_silence_third_party()
 
 # MuJoCo and dm_control read MUJOCO_GL once, on import: choose it before either.
 _configure_gl()
