@@ -444,9 +444,9 @@ def study(cfg, run_dir) -> list[dict]:
 
     from dreamsmooth import RewardSmoother
     from dreamsmooth.backends import registry
-    from dreamsmooth.backends.common.devices import resolve_device
     from dreamsmooth.backends.common.guards import UpdateGuard
-    from dreamsmooth.backends.common.loop import make_env, seed_everything
+    from dreamsmooth.backends.common.loop import make_env
+    from dreamsmooth.backends.common.runtime import configure, seed_everything
     from dreamsmooth.backends.common.agent import LoopClock
     from dreamsmooth.backends.common.replay import TransitionTracker, make_replay, replay_update, stored_entries
     from dreamsmooth.envs import reward_sources
@@ -468,9 +468,7 @@ def study(cfg, run_dir) -> list[dict]:
     harness.apply_paper_smoothing(cfg)  # smooth=ema's alpha: auto -> the paper's value for this env
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     t0 = time.perf_counter()
-    if cfg.get("threads"):
-        torch.set_num_threads(int(cfg.threads))
-    device = resolve_device(str(cfg.get("device", "cpu")))
+    device = configure(str(cfg.get("device", "cpu")), int(cfg.get("threads") or 0))
     seed, data = int(cfg.seed), str(cfg.data)
     name, options = str(cfg.env.name), dict(cfg.env.get("options") or {})
     smoother = RewardSmoother(**OmegaConf.to_container(cfg.smooth, resolve=True))

@@ -20,6 +20,7 @@ use a new run dir, or (benchmarks/run.py) ``resume=restart``, which moves the ru
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 from collections.abc import Mapping
 
@@ -46,6 +47,8 @@ def _plain(value):
         return {str(k): _plain(v) for k, v in value.items()}
     if isinstance(value, tuple):
         return [_plain(v) for v in value]
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):  # .config.RunConfig's parts
+        return _plain(dataclasses.asdict(value))
     return value
 
 

@@ -2,6 +2,8 @@
 # The defaults are the gaussian arm of the README's main job (benchmarks/main_job.py runs smooth=none
 # and smooth=gaussian side by side): TD-MPC2 (tiny preset) on DMC cartpole balance with the sparse
 # reward, about 3.5 minutes on an idle 2-core CPU (10 when it is loaded).
+# The top-level values below restate the defaults of RunConfig (backends/common/config.py), their one
+# definition and where each is checked; tests/test_run_config.py fails when the two disagree.
 defaults:
   - algo: tdmpc2             # conf/algo/<name>.yaml, one per backend
   - env: dmc-cartpole-balance_sparse  # any dreamsmooth.envs name (conf/env/<name>.yaml or generated)
