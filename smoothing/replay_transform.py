@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,6 +56,20 @@ def _take(sources: tuple[TensorDictBase, ...], index: np.ndarray) -> TensorDictB
         pieces = [leaves[j][i][a:b] for j, a, b in runs]
         out.set(k, pieces[0].clone() if len(pieces) == 1 else torch.cat(pieces, 0))
     return out
+
+
+def _called_by_add(depth: int = 8) -> bool:
+    """Whether this write comes from torchrl's ``ReplayBuffer.add``, which unsqueezes one step to
+    ``[1]`` before the transforms and stores what they return as a single item (so the several
+    steps an episode end releases would corrupt the storage)."""
+    frame = sys._getframe(1)
+    for _ in range(depth):
+        if frame is None:
+            return False
+        if frame.f_code.co_name == "add" and frame.f_globals.get("__name__", "").startswith("torchrl.data.replay_buffers"):
+            return True
+        frame = frame.f_back
+    return False
 
 
 def _run_starts(key: np.ndarray, row: np.ndarray) -> np.ndarray:
@@ -297,6 +312,12 @@ class RewardSmoothing(Transform):
                 "RewardSmoothing needs data with a time dimension ([T] or [B, T]); a single step "
                 "has none. Do not use rb.add(step): a step's smoothed reward is only final later, "
                 "and add() writes exactly one item. Use rb.extend(step.unsqueeze(0)) or collector batches."
+            )
+        if td.batch_dims == 1 and td.batch_size[0] == 1 and _called_by_add():
+            raise ValueError(
+                "RewardSmoothing got a step from rb.add(step). Do not use rb.add: a step's smoothed reward is only "
+                "final later, an episode end releases several steps at once, and add() stores what it gets as one "
+                "item. Use rb.extend(step.unsqueeze(0)) or collector batches. Nothing was written"
             )
         if td.batch_dims > 2:
             raise ValueError(f"RewardSmoothing expects data of batch shape [T] or [B, T]; got {tuple(td.batch_size)}")
@@ -579,7 +600,13 @@ class RewardSmoothing(Transform):
         return out
 
     def _check_storage(self, rb) -> None:
-        """``rb``'s storage must take what the layout writes: ``[B, n]`` (ndim 2) or ``[n]`` (ndim 1)."""
+        """``rb`` is a buffer (or ``None``) whose storage takes what the layout writes: ``[B, n]``
+        (ndim 2) or ``[n]`` (ndim 1)."""
+        if rb is not None and not callable(getattr(rb, "extend", None)):
+            raise ValueError(
+                f"flush(rb): rb must be the replay buffer to write into (with an extend method) or None, got "
+                f"{type(rb).__name__}. Nothing was flushed"
+            )
         ndim = getattr(getattr(rb, "storage", None), "ndim", None)
         want = 2 if self.layout == "rows" else 1
         if ndim is not None and ndim != want:

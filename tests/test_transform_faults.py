@@ -459,3 +459,31 @@ def test_bool_done_in_both_gives_the_hand_computed_episodes():
                                    "done": torch.from_numpy(done)[:, None]}}, batch_size=[4]))
     t.flush(rb)
     np.testing.assert_allclose(rb[:]["next", "reward"].reshape(-1).numpy(), [3, 1, 3, 1])
+
+
+def test_rb_add_is_refused_before_it_can_store_several_steps_as_one_item():
+    """torchrl's add() unsqueezes the step to [1] and stores what the transform returns as ONE item:
+    at an episode end (three steps released here) the storage got a broken entry and the steps were lost."""
+    t = RewardSmoothing(RewardSmoother("uniform_future", delta=2))
+    rb = ReplayBuffer(storage=LazyTensorStorage(20), transform=t)
+    step = TensorDict({"next": {"reward": torch.tensor([1.0]), "done": torch.tensor([False])}}, [])
+    with pytest.raises(ValueError, match=r"rb\.add.*rb\.extend\(step\.unsqueeze\(0\)\)"):
+        rb.add(step)
+    assert len(rb) == 0 and t.pending_steps == 0
+    # the same kind of steps through extend: [0, 3, 0, 0] with Uniform[0, 2] (each reward spread over itself
+    # and the two steps before it; return-preserving: the third that would fall before step 0 is clipped onto it)
+    for i, x in enumerate([0.0, 3.0, 0.0, 0.0]):
+        rb.extend(TensorDict({"next": {"reward": torch.tensor([[x]]), "done": torch.tensor([[i == 3]])}}, [1]))
+    np.testing.assert_allclose(rb[:]["next", "reward"].reshape(-1).numpy(), [2, 1, 0, 0], atol=1e-6)
+
+
+def test_flush_into_something_that_is_not_a_buffer_is_refused_and_keeps_the_steps():
+    t = RewardSmoothing(RewardSmoother("gaussian", sigma=1.0))
+    rb = ReplayBuffer(storage=LazyTensorStorage(20), transform=t)
+    rb.extend(TensorDict({"next": {"reward": torch.ones(6, 1), "done": torch.zeros(6, 1, dtype=torch.bool)}}, [6]))
+    pending = t.pending_steps
+    with pytest.raises(ValueError, match=r"flush\(rb\): rb must be the replay buffer.*got str"):
+        t.flush("rb")
+    assert pending > 0 and t.pending_steps == pending
+    t.flush(rb)
+    assert len(rb) == 6
