@@ -16,7 +16,7 @@ deltas in [-1, 1], wrist, gripper):
 
 Which task is current is read from the state, with RoboDesk's own success tests: the flat block
 inside the bin's box means task 1 is done, the upright block below z 0.6 that task 2 is. ``version``
-picks the task-2 push (1: the data of sessions 8-9; 2, the default). With
+picks the task-2 push (1: the first RoboDesk study data; 2, the default). With
 ``explore=True`` Gaussian noise (``noise``, in action units) is added to the xyz command, so that
 episodes differ and also cover failed pushes. Measured success: ``benchmarks/results/reward_prediction``.
 """
@@ -43,7 +43,7 @@ APPROACH, DESCEND, PUSH = 0, 1, 2
 #: ``upright_block_off_table`` push per controller version, metres: (approach offset to the block's
 #: left, push height, closest the hand's centre may come to the block's centre along the push before
 #: it counts as past it, sideways offset of the push line from the block's centre in y). Version 1
-#: (sessions 8-9 data) comes down 12 cm from the block, where the hand lands on it and stalls;
+#: (the first study data) comes down 12 cm from the block, where the hand lands on it and stalls;
 #: version 2 comes down 20 cm away at desk height (on a line centred on the block, the hand mostly
 #: slides it a few mm per pass; 2 cm in front it tips and pushes it off the right edge).
 UPRIGHT_PUSH = {1: (0.12, 0.87, 0.09, 0.0), 2: (0.20, 0.80, 0.05, -0.02)}

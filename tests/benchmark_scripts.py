@@ -1,8 +1,9 @@
 """The benchmark scripts as modules, for the tests that call them.
 
 A script is ``benchmarks/<name>.py`` (the harness: ``run``, ``plot``, ...), or one of the
-side-by-side speed scripts in ``benchmarks/speed/`` or the investigations in
-``benchmarks/investigations/``. The scripts are not part of the installed package; each is
+side-by-side speed scripts in ``benchmarks/speed/``, the investigations in
+``benchmarks/investigations/`` or the comparison with the reference DreamerV3 in
+``benchmarks/reference_dreamerv3/``. The scripts are not part of the installed package; each is
 imported once per test session under its own name, so every test file sees the same module object.
 """
 
@@ -12,7 +13,7 @@ import sys
 
 BENCH = pathlib.Path(__file__).resolve().parents[1] / "benchmarks"
 #: where scripts are looked up, in this order
-FOLDERS = (BENCH, BENCH / "speed", BENCH / "investigations")
+FOLDERS = (BENCH, BENCH / "speed", BENCH / "investigations", BENCH / "reference_dreamerv3")
 
 
 def load(name: str):

@@ -1,5 +1,4 @@
-"""Our DreamerV3 and the reference (danijar/dreamerv3 1.5.0) from the same weights on the same batches
-(issue 12): every training quantity of a few hundred deterministic updates, side by side.
+"""Our DreamerV3 and the reference (danijar/dreamerv3 1.5.0) from the same weights on the same batches: every training quantity of a few hundred deterministic updates, side by side.
 
     refvenv/bin/python benchmarks/reference_dreamerv3/same_weights_reference.py --out REF
     python benchmarks/investigations/dreamer_same_weights.py --reference REF --out benchmarks/results/dreamer_vs_reference/same_weights
@@ -213,7 +212,7 @@ def main() -> None:
     parser.add_argument("--out", required=True, type=Path)
     parser.add_argument("--at", type=int, nargs="+", default=[1, 2, 5, 10, 50, 100, 200, 300])
     parser.add_argument("--initial-grad", action="store_true",
-                        help="ours before session 19: windows start from the learned initial state *with* its "
+                        help="ours before 2026-12-23: windows start from the learned initial state *with* its "
                              "gradient (the reference's train_initial has none)")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -256,7 +255,7 @@ def main() -> None:
 
     lines = [f"# Same weights, same batches: ours vs the reference ({len(starts)} updates, modes for the random draws)", "",
              f"Reference: `{args.reference}` (danijar/dreamerv3 1.5.0); ours: `tiny`, float32, torch {torch.__version__}"
-             + (", `--initial-grad` (the learned initial state trained from every window start, ours before session 19)" if args.initial_grad else "") + ".", "",
+             + (", `--initial-grad` (the learned initial state trained from every window start, ours before 2026-12-23)" if args.initial_grad else "") + ".", "",
              "| quantity | update | reference | ours | rel. diff |", "|---|---:|---:|---:|---:|"]
     for name, (ours_key, ref_fn) in QUANTITIES.items():
         for u in args.at:

@@ -103,14 +103,14 @@ def value_near(series: list[tuple[float, float]], frames: float, window: float) 
     return sum(vals) / len(vals) if vals else None
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--ours", nargs="+", type=Path, required=True, help="harness run dirs")
     ap.add_argument("--reference", nargs="+", type=Path, required=True, help="run_reference.py output dirs")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--repeat", type=int, default=2, help="action repeat of our runs (frames per agent step)")
     ap.add_argument("--at", type=float, nargs="+", default=[4000, 10000, 20000, 40000], help="env frames for summary.md")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
 
     import matplotlib
 

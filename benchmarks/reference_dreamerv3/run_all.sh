@@ -2,11 +2,11 @@
 # Reference DreamerV3 (1.5.0, tiny-matched) on dmc cartpole-balance and cartpole-swingup, 3 seeds each,
 # in the background. From the repo root:
 #
-#   nohup bash benchmarks/reference_dreamerv3/run_all.sh > benchmarks/results/dreamer_reference/run_all.log 2>&1 &
+#   nohup bash benchmarks/reference_dreamerv3/run_all.sh > benchmarks/results/dreamer_vs_reference/reference/run_all.log 2>&1 &
 #
 # Env overrides: STEPS (policy steps per run, our `steps`; 20000 = 40000 env frames), SEEDS ("0 1 2"),
 # TASKS ("cartpole_balance cartpole_swingup"), CORES ("1": all runs one after another on core 1;
-# "0 1": two queues, one per core), VENV (refvenv), OUT (benchmarks/results/dreamer_reference),
+# "0 1": two queues, one per core), VENV (refvenv), OUT (benchmarks/results/dreamer_vs_reference/reference),
 # EXTRA (more reference flags, e.g. "--run.train_ratio 128").
 # Each run writes OUT/<task>/seed<N>/{eval.csv,train.csv,timing.json,config.yaml,metrics.jsonl,run.log}
 # (task in our spelling: cartpole-balance). A run whose timing.json exists is skipped (rerun-safe).
@@ -17,7 +17,7 @@ SEEDS=${SEEDS:-"0 1 2"}
 TASKS=${TASKS:-"cartpole_balance cartpole_swingup"}
 CORES=${CORES:-"1"}
 VENV=${VENV:-refvenv}
-OUT=${OUT:-benchmarks/results/dreamer_reference}
+OUT=${OUT:-benchmarks/results/dreamer_vs_reference/reference}
 EXTRA=${EXTRA:-}
 export XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 TF_CPP_MIN_LOG_LEVEL=2

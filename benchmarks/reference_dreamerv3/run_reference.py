@@ -3,7 +3,7 @@
 Runs in its own venv (refvenv, see setup_refvenv.sh), not the project's:
 
     refvenv/bin/python benchmarks/reference_dreamerv3/run_reference.py \
-        --task cartpole_balance --seed 0 --out benchmarks/results/dreamer_reference/cartpole-balance/seed0
+        --task cartpole_balance --seed 0 --out benchmarks/results/dreamer_vs_reference/reference/cartpole-balance/seed0
 
 Config: the reference's ``defaults`` + ``dmc_proprio`` blocks, then ``tiny`` from tiny.yaml, then any
 ``--key value`` flags the reference's own flag parser understands (``--run.steps 4000``,

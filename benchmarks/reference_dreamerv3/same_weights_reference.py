@@ -1,4 +1,4 @@
-"""The reference half of the same-weights comparison (issue 12): the reference DreamerV3 (1.5.0, JAX)
+"""The reference half of the same-weights comparison: the reference DreamerV3 (1.5.0, JAX)
 trained for ``--updates`` updates on fixed batches of real DMC data, with every random draw replaced
 by its mode, so that the run is deterministic and ours can repeat it from the same weights.
 

@@ -7,7 +7,7 @@
 # Ours runs at the preset's precision (`auto`: bfloat16 on a CPU with native bfloat16 matmuls); the
 # summary names the precision each side ran with.
 set -euo pipefail
-OUT=${1:-benchmarks/results/dreamer_speed/side_by_side_tiny}
+OUT=${1:-runs/side_by_side_tiny}
 STEPS=${2:-3000}
 RATIO=${RATIO:-128}
 REFPY=${REFPY:-refvenv/bin/python}

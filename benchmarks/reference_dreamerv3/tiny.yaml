@@ -1,5 +1,5 @@
 # danijar/dreamerv3 1.5.0 (PyPI, Feb 2023) config block matched to our `tiny` preset
-# (backends/dreamer/presets.py TINY_OVERRIDES) for proprio DMC, as `tiny` was until session 6 (train ratio
+# (backends/dreamer/presets.py TINY_OVERRIDES) for proprio DMC, as `tiny` was until 2026-12-15 (train ratio
 # 32, carried state); today's `tiny` is this block plus `--run.train_ratio 64 --carry_state 0`. Applied by run_reference.py on top of
 # the reference's `defaults` + `dmc_proprio` blocks, in this order; command-line flags
 # (--run.steps 4000, --seed 1, ...) override it. Keys are the reference's (its configs.yaml).
