@@ -138,6 +138,9 @@ def test_train_loop(tmp_path, algo, obs, actions, smooth):
     assert metrics.EVAL_EVENTS_PREFIX + "all" in columns  # the Fig. 6 diagnostics (rates where events occurred)
     assert any(k.startswith(metrics.TRAIN_PREFIX) and k not in (metrics.TRAIN_RETURN, metrics.TRAIN_LENGTH,
                metrics.TRAIN_RETURN_SMOOTHED) for k in columns)  # the agent's update metrics
+    for name in metrics.SHARED_UPDATE_METRICS:  # train/reward_loss ...: one name in every backend
+        logged = [float(r[metrics.TRAIN_PREFIX + name]) for r in rows if r.get(metrics.TRAIN_PREFIX + name)]
+        assert logged and np.isfinite(logged).all(), (name, logged)
     evals = [r for r in rows if r.get(metrics.EVAL_RETURN)]
     assert [int(r["step"]) for r in evals] == [100, 200]
     # reward diagnostics of each evaluation episode: one value per step
@@ -431,3 +434,165 @@ def test_a_prioritized_checkpoint_refuses_a_uniform_replay():
     load_sampler_state(rb, None)  # nothing saved: nothing to do
     with pytest.raises(ValueError, match="not prioritized"):
         load_sampler_state(rb, {"_sum_tree": None})
+
+
+# ---------------------------------------------------------------- the agent contract
+from dreamsmooth.backends.common import agent as agent_protocol  # noqa: E402
+from dreamsmooth.backends.common import loop as common_loop  # noqa: E402
+
+
+def _incomplete_agent(real, missing: str):
+    """An agent with every required method of ``real`` but ``missing``."""
+    ns = type("IncompleteAgent", (), {})()
+    ns.spec, ns.device = real.spec, real.device
+    for m in agent_protocol.REQUIRED_METHODS:
+        if m != missing:
+            setattr(ns, m, getattr(real, m))
+    return ns
+
+
+@pytest.mark.parametrize("missing", agent_protocol.REQUIRED_METHODS)
+def test_an_incomplete_agent_fails_at_build_naming_the_method_and_the_backend(tmp_path, monkeypatch, missing):
+    cfg = make_cfg("mbpo", steps=100)
+    real = registry.build_agent("mbpo", cfg, make_env("spike", {"length": 50}, 0), "cpu")
+    incomplete = _incomplete_agent(real, missing)
+    with pytest.raises(TypeError, match=rf"backend 'mbpo': its agent IncompleteAgent lacks the required method\(s\) {missing} "):
+        common_loop.train(cfg, tmp_path / "run", lambda cfg, env, device: incomplete)
+    assert not (tmp_path / "run" / "metrics.csv").exists() and checkpoint.saved_step(tmp_path / "run") is None
+    # the registry checks what a backend's build_agent returns too
+    monkeypatch.setattr(registry.module("mbpo"), "build_agent", lambda cfg, env, device: incomplete)
+    with pytest.raises(TypeError, match=rf"backend 'mbpo'.* lacks the required method\(s\) {missing} "):
+        registry.build_agent("mbpo", cfg, make_env("spike", {"length": 50}, 0), "cpu")
+
+
+def test_the_contract_checks_attributes_hooks_and_prioritized_replay():
+    cfg = make_cfg("tdmpc")
+    real = registry.build_agent("tdmpc", cfg, make_env("spike", {"length": 50}, 0), "cpu")
+    assert real.spec.prioritized is not None
+    ok = _incomplete_agent(real, missing="")
+    ok.priorities = real.priorities
+    agent_protocol.check_agent(ok, "tdmpc")
+    no_priorities = _incomplete_agent(real, missing="")
+    with pytest.raises(TypeError, match="backend 'tdmpc'.*lacks the method priorities"):
+        agent_protocol.check_agent(no_priorities, "tdmpc")
+    ok.observe = "not a method"
+    with pytest.raises(TypeError, match="hook 'observe' that is not callable"):
+        agent_protocol.check_agent(ok, "tdmpc")
+    bad_spec = _incomplete_agent(real, missing="")
+    bad_spec.spec = {"batch_size": 4}
+    with pytest.raises(TypeError, match="'spec' attribute that is a TrainSpec, got dict"):
+        agent_protocol.check_agent(bad_spec, "tdmpc")
+
+
+@pytest.mark.parametrize("algo", registry.names())
+def test_every_backends_agent_meets_the_contract(algo):
+    cfg = make_cfg(algo, env="spike-pixel" if "pixels" in registry.module(algo).OBSERVATIONS
+                   and "observation" not in registry.module(algo).OBSERVATIONS else "spike")
+    agent = registry.module(algo).build_agent(cfg, make_env(cfg.env.name, cfg.env.options, 0), "cpu")
+    agent_protocol.check_agent(agent, algo)  # no TypeError
+    for hook in agent_protocol.OPTIONAL_HOOKS:
+        if hook != "demo_source" and hasattr(agent, hook):
+            assert callable(getattr(agent, hook)), hook
+    if hasattr(agent, "bind_clock"):
+        clock = agent_protocol.LoopClock(agent_steps=7, updates=3)
+        agent.bind_clock(clock)
+        with pytest.raises(AttributeError):
+            clock.agent_steps = 0  # read-only for the agent
+
+
+def test_the_clock_counts_what_the_loop_did_and_is_right_after_a_resume(tmp_path):
+    """Every exploring act sees the agent steps taken before it (consecutive, inside chunks too),
+    every update the updates before it; a resumed run's clock continues from its checkpoint."""
+    seen = {"act": [], "update": []}
+
+    def build(cfg, env, device):
+        agent = registry.build_agent("mbpo", cfg, env, device)
+        base = type(agent)
+
+        class Recording(base):
+            def act(self, obs, state, explore):
+                if explore:
+                    seen["act"].append((self.clock.agent_steps, self.clock.env_steps))
+                return super().act(obs, state, explore)
+
+            def update(self, batch):
+                seen["update"].append((self.clock.agent_steps, self.clock.updates))
+                return super().update(batch)
+
+        agent.__class__ = Recording
+        return agent
+
+    cfg = make_cfg("mbpo", steps=150, eval_every=0, checkpoint_every=150)  # learning_starts 100, chunks of 10
+    out = common_loop.train(cfg, tmp_path, build)
+    acts = [a for a, _ in seen["act"]]
+    assert acts == list(range(100, 150)) and all(e == a for a, e in seen["act"])  # spike: action repeat 1
+    updates = [u for _, u in seen["update"]]
+    assert updates == list(range(len(updates))) and len(updates) == out["updates"]
+    assert all(a % 10 == 0 and a >= 100 for a, _ in seen["update"])  # updates follow each chunk
+    n = len(updates)
+    seen["act"].clear(), seen["update"].clear()
+    cfg.steps = 200
+    out = common_loop.train(cfg, tmp_path, build)  # resumes from its checkpoint at 150
+    assert [a for a, _ in seen["act"]] == list(range(150, 200))
+    assert [u for _, u in seen["update"]] == list(range(n, int(out["updates"]))) and n > 0
+    assert seen["update"][0][0] == 160
+
+
+# ---------------------------------------------------------------- PER across a kill
+DETERMINISTIC_SPIKE = {"length": 50, "start": [0.0, 0.5]}  # every reset the same: a resumed run collects as before
+
+
+def _record_windows(monkeypatch):
+    """Each update's sample: the replay's size then (it grows with every chunk), the storage index
+    of each window's first entry and the windows' observations."""
+    from dreamsmooth.backends.common import replay
+
+    log = []
+    original = replay.sample_windows
+
+    def recording(rb, spec):
+        window, starts = original(rb, spec)
+        log.append((len(rb), starts.tolist(), window.get(("next", "observation")).clone()))
+        return window, starts
+
+    monkeypatch.setattr(replay, "sample_windows", recording)
+    return log
+
+
+@pytest.mark.slow
+def test_prioritized_windows_after_sigkill_and_resume_equal_those_of_an_uninterrupted_run(tmp_path, monkeypatch):
+    """TD-MPC's PER: a run SIGKILLed after its checkpoint and resumed samples, update for update,
+    the windows a run without the kill samples (same storage slots, same steps); resumed without
+    the checkpointed priorities, it does not."""
+    import shutil
+
+    cfg = make_cfg("tdmpc", steps=400, env_options=DETERMINISTIC_SPIKE, eval_every=0, checkpoint_minutes=1e6)
+    cmd, env, proc = _start(tmp_path, cfg)
+    run_dir = tmp_path / "run"
+    try:
+        killed = _wait_for_checkpoint(proc, run_dir, 200)
+        assert killed is not None, "the run did not reach its checkpoint in time"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    resumed_from = checkpoint.saved_step(run_dir)
+    assert 200 <= resumed_from < 400
+    shutil.copytree(run_dir, tmp_path / "control")
+    log = _record_windows(monkeypatch)
+    registry.train_fn("tdmpc")(cfg, tmp_path / "clean")  # the run without the kill
+    clean = list(log)
+    log.clear()
+    registry.train_fn("tdmpc")(cfg, run_dir)
+    resumed = list(log)
+    clean = [w for w in clean if w[0] >= resumed[0][0]]  # the updates after the checkpoint
+    assert len(clean) == len(resumed) >= 10
+    for (s1, i1, o1), (s2, i2, o2) in zip(clean, resumed):
+        assert s1 == s2 and i1 == i2
+        assert torch.equal(o1, o2)
+    # the control: the same resume with the priorities left out samples other windows
+    log.clear()
+    monkeypatch.setattr(common_loop, "load_sampler_state", lambda rb, state: None)
+    registry.train_fn("tdmpc")(cfg, tmp_path / "control")
+    assert len(log) == len(clean) and any(a[1] != b[1] for a, b in zip(clean, log))

@@ -143,7 +143,8 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
     env_name, env_options = run.env.name, dict(run.env.options)
     first_env = make_env(env_name, env_options, seed)
     agent = build_agent(run, first_env, device)
-    check_agent(agent, getattr(build_agent, "__module__", repr(build_agent)))  # the protocol: a missing method fails here
+    # the agent protocol (agent.py): a missing method fails here, naming it and the backend
+    check_agent(agent, str(run.algo.get("name") or getattr(build_agent, "__module__", repr(build_agent))))
     spec = agent.spec
     num_envs = int(spec.num_envs)
     if num_envs < 1:
