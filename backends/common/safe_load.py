@@ -10,8 +10,9 @@ classes that tensordict registers itself (replay segments hold TensorDicts), and
 holds any other type is refused with :class:`UnsafeFileError`, naming the file and the type.
 
 :func:`refuse_pickled_files` does the same for a torchrl whole-buffer dump directory (torchrl
-unpickles its ``*.pkl`` / ``*.pickle`` files with plain ``pickle``): such files are refused
-before torchrl opens the directory.
+unpickles its ``*.pkl`` / ``*.pickle`` files with plain ``pickle``): such a file that imports or
+calls anything (read from its opcodes, without running it) is refused before torchrl opens the
+directory.
 """
 
 from __future__ import annotations
@@ -103,12 +104,44 @@ def load(path, map_location="cpu", what: str = "file"):
         raise
 
 
+#: pickle opcodes that import or call something (what a plain-data pickle never holds)
+_OBJECT_OPCODES = frozenset({"GLOBAL", "STACK_GLOBAL", "INST", "OBJ", "REDUCE", "NEWOBJ", "NEWOBJ_EX", "BUILD",
+                             "EXT1", "EXT2", "EXT4", "PERSID", "BINPERSID"})
+
+
+def pickled_globals(path) -> list[str]:
+    """What the pickle file ``path`` would import or call, read from its opcodes without running
+    it: ``[]`` for a plain-data pickle (dicts, lists, tuples, strings, numbers, None, bools)."""
+    import pickletools
+
+    found, strings = [], []
+    try:
+        with open(path, "rb") as f:
+            for op, arg, _ in pickletools.genops(f):
+                if op.name in ("SHORT_BINUNICODE", "BINUNICODE", "BINUNICODE8", "UNICODE", "STRING",
+                               "BINSTRING", "SHORT_BINSTRING"):
+                    strings.append(str(arg))
+                elif op.name == "GLOBAL":
+                    found.append(str(arg).replace(" ", "."))
+                elif op.name == "STACK_GLOBAL":
+                    found.append(".".join(strings[-2:]) if len(strings) >= 2 else "a global")
+                elif op.name in _OBJECT_OPCODES:
+                    found.append(f"a {op.name} instruction")
+    except Exception as e:  # noqa: BLE001 - a pickle that cannot even be scanned is not plain data
+        return [f"unreadable pickle data ({type(e).__name__}: {e})"]
+    return list(dict.fromkeys(found))
+
+
 def refuse_pickled_files(directory, what: str = "buffer dump") -> None:
-    """Raise :class:`UnsafeFileError` if ``directory`` holds a ``*.pkl`` or ``*.pickle`` file
-    (what torchrl and tensordict load with plain ``pickle``)."""
+    """Raise :class:`UnsafeFileError` if ``directory`` holds a ``*.pkl`` or ``*.pickle`` file (what
+    torchrl and tensordict load with plain ``pickle``) that is not plain data
+    (:func:`pickled_globals`): torchrl's own ``prefetch.pkl`` of a buffer without prefetching
+    is a plain dict and passes."""
     directory = pathlib.Path(directory)
     if not directory.is_dir():
         return
     for p in sorted(directory.rglob("*")):
         if p.is_file() and p.suffix in (".pkl", ".pickle"):
-            raise UnsafeFileError(p, ["pickled Python objects"], what)
+            found = pickled_globals(p)
+            if found:
+                raise UnsafeFileError(p, found, what)
