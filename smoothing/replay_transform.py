@@ -141,8 +141,8 @@ class RewardSmoothing(Transform):
     jumping without an episode end before it) extend raises ``ValueError``. Whatever the
     chunking, the stored rewards equal ``smoother`` applied offline per episode.
 
-    Write with ``rb.extend``, not ``rb.add``: one step in can release several (when an
-    episode ends), which ``add`` cannot store.
+    Write with ``rb.extend``, not ``rb.add`` (refused with ``ValueError``): one step in can
+    release several (when an episode ends), which ``add`` would store as one broken item.
 
     Output layout, which must match the storage (the transform cannot see it):
 
