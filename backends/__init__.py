@@ -17,7 +17,9 @@ with an *agent* behind the protocol of :mod:`dreamsmooth.backends.common.agent` 
 Backends are listed in :mod:`dreamsmooth.backends.registry` (the one place that knows them) and have
 a Hydra group ``benchmarks/conf/algo/<algo>.yaml`` for the harness (``benchmarks/run.py``).
 
-``cfg`` is the harness's resolved config:
+``cfg`` is the harness's resolved config, read once into a
+:class:`~dreamsmooth.backends.common.config.RunConfig` (each key's default and allowed values;
+``build_agent`` receives it; each backend builds its own frozen settings from ``algo``):
 
 - ``cfg.algo``: the backend's group (``name``, ``preset`` and its settings). Keys every backend
   accepts and ignores: :data:`~dreamsmooth.backends.registry.SHARED_ALGO_KEYS` (``name``,

@@ -4,10 +4,8 @@ frozen settings dataclass, and the shared update-metric names (``train/reward_lo
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
-import math
 import pathlib
 import random
 import types
@@ -197,22 +195,7 @@ def test_dreamer_settings_are_frozen_and_unknown_keys_name_the_allowed_ones():
 
 
 # ---------------------------------------------------------------------------- shared metric names
-
-@pytest.mark.parametrize("algo", registry.names())
-def test_every_backend_logs_the_shared_update_metrics(tmp_path, algo):
-    """A tiny run of each backend logs a finite train/reward_loss (and model/actor/critic losses) in
-    metrics.csv, and none of the names they replaced."""
-    registry.train_fn(algo)(make_cfg(algo, steps=200), tmp_path)
-    with open(tmp_path / "metrics.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
-    for name in metrics.SHARED_UPDATE_METRICS:
-        values = [float(r[metrics.TRAIN_PREFIX + name]) for r in rows if r.get(metrics.TRAIN_PREFIX + name)]
-        assert values and all(math.isfinite(v) for v in values), (name, values)
-    old = {"train/wm/reward_loss", "train/wm/loss", "train/actor/loss", "train/critic/loss", "train/loss_reward",
-           "train/loss_value", "train/loss_pi", "train/loss_total", "train/loss_model", "train/loss_actor",
-           "train/model/train_loss", "train/sac/loss_actor", "train/sac/loss_qvalue"}
-    assert not old & set(rows[0])
-
+# (that every backend's tiny run logs them, finite: tests/test_backends.py::test_train_loop)
 
 def test_tdmpc2_reward_and_critic_losses_are_the_unweighted_terms():
     """The learner's reward_loss / critic_loss are the reward and value losses computed by hand
