@@ -188,3 +188,53 @@ def test_checkpoint_buffer_with_reward_smoothing_transform(tmp_path):
     n = len(rb)
     torch.testing.assert_close(restored.storage[:n]["next", "reward"], rb.storage[:n]["next", "reward"])
     assert restored._transform[0].pending_steps == rb._transform[0].pending_steps > 0
+
+
+# ---------------------------------------------------------------- the loop's observe hook: written entries -> transitions
+def _entries(stream, steps, reset, obs):
+    n = len(steps)
+    return TensorDict({"stream_id": torch.full((n,), stream), "stream_step": torch.tensor(steps),
+                       "reset_entry": torch.tensor(reset).reshape(n, 1), "action": torch.arange(n).float().reshape(n, 1),
+                       "is_init": torch.zeros(n, 1, dtype=torch.bool),
+                       "next": {"observation": torch.tensor(obs, dtype=torch.float32).reshape(n, 1)}}, [n])
+
+
+def test_transition_tracker_rebuilds_root_observations_across_writes_and_streams():
+    from dreamsmooth.backends.common.replay import TransitionTracker
+
+    tracker = TransitionTracker(["observation"])
+    # stream 0: reset (obs 10), steps to 11, 12; stream 1: reset (obs 20), step to 21; interleaved writes
+    first = torch.cat([_entries(0, [0, 1], [True, False], [10, 11]), _entries(1, [0], [True], [20])])
+    out = tracker(first)
+    assert out.get("observation").reshape(-1).tolist() == [10.0]  # reset entries are no transitions
+    assert out.get(("next", "observation")).reshape(-1).tolist() == [11.0]
+    out = tracker(torch.cat([_entries(1, [1], [False], [21]), _entries(0, [2], [False], [12])]))
+    # each root observation is its stream's previous next observation, written in an earlier call
+    assert out.get("observation").reshape(-1).tolist() == [20.0, 11.0]
+    assert out.get(("next", "observation")).reshape(-1).tolist() == [21.0, 12.0]
+    assert out.get("stream_id").tolist() == [1, 0]  # write order kept
+    assert tracker(None) is None and tracker(first[:0]) is None
+    # a step whose predecessor was never seen (overwritten in a full replay) is dropped ...
+    fresh = TransitionTracker(["observation"])
+    assert fresh(_entries(0, [5], [False], [15])) is None
+    assert fresh(_entries(0, [6], [False], [16])).get("observation").reshape(-1).tolist() == [15.0]
+    # ... and one that does not follow its stream's last entry is refused
+    with pytest.raises(RuntimeError, match="stream 0: entries written out of order"):
+        tracker(_entries(0, [4], [False], [14]))
+
+
+def test_clock_is_read_only_and_counts_frames():
+    from dreamsmooth.backends.common.agent import Clock, LoopClock
+
+    clock = LoopClock(action_repeat=4)
+    clock.tick(3)
+    clock.tick(2)
+    assert (clock.agent_steps, clock.env_steps, clock.updates) == (5, 20, 0)
+    clock.set(100, 7)
+    assert (clock.agent_steps, clock.env_steps, clock.updates) == (100, 400, 7)
+    view: Clock = clock
+    for name in ("agent_steps", "env_steps", "updates"):
+        with pytest.raises(AttributeError):
+            setattr(view, name, 0)
+    with pytest.raises(ValueError, match="action_repeat must be >= 1"):
+        Clock(action_repeat=0)

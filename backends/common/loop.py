@@ -7,7 +7,11 @@
         -> updates (Ratio schedule, or the pre-training burst) -> logs -> evaluation (Every)
         -> checkpoint (Every, a wall-clock period, on SIGINT/SIGTERM and at the end)
 
-An algorithm is an agent behind the protocol of :mod:`.agent`; everything else is here.
+An algorithm is an agent behind the protocol of :mod:`.agent` (checked right after
+``build_agent``: :func:`~.agent.check_agent`); everything else is here. The loop gives the agent
+its read-only :class:`~.agent.Clock` (``bind_clock``) and every transition the replay writes
+(``observe``: after each ``rb.extend`` and ``flush``, read back from what was stored; on resume
+the restored replay first).
 ``cfg`` (the harness's config, a dict or an object) is read once into a
 :class:`~.config.RunConfig` (every key, its default and its allowed values are there:
 ``algo``, ``env``, ``smooth``, ``replay``, ``seed``, ``steps``, ``eval_every``, ...);
