@@ -1,11 +1,17 @@
-"""The README's example of wrapping a torchrl replay buffer runs as written."""
+"""The README: its example of wrapping a torchrl replay buffer runs as written, its set-up commands
+come first, and every file it links to exists."""
 
 from __future__ import annotations
 
 import re
 from pathlib import Path
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+
+#: the two set-up commands: the main job and the tests
+MAIN_JOB = 'bash .ci/install_render_libs.sh && pip install -e ".[envs,bench]" && python benchmarks/main_job.py'
+TESTS = 'bash .ci/install_render_libs.sh && pip install -e ".[envs,bench,dev]" && python -m pytest'
 
 
 def test_readme_replay_buffer_example_runs():
@@ -20,3 +26,20 @@ def test_readme_replay_buffer_example_runs():
     assert len(rb) + smoothing.pending_steps == 10_000
     assert ("next", "reward_raw") in stored.keys(include_nested=True)
     assert not (stored["next", "reward"] == stored["next", "reward_raw"]).all()
+
+
+def test_readme_is_short_and_starts_with_the_set_up_commands():
+    lines = README.read_text().splitlines()
+    assert len(lines) <= 150
+    first = lines[:40]
+    assert MAIN_JOB in first and TESTS in first
+
+
+def test_readme_and_docs_links_exist():
+    pages = [README, *sorted((ROOT / "docs").glob("*.md"))]
+    assert len(pages) >= 6
+    for page in pages:
+        for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", page.read_text()):
+            if "://" in target:
+                continue
+            assert (page.parent / target).exists(), f"{page.relative_to(ROOT)} links to a missing {target}"
