@@ -218,7 +218,7 @@ def sweep_with_a_bad_job(root):
         return "data lost", f"the good job did not finish (rc {proc.returncode})"
     if proc.returncode == 0 or not named:
         return "refused-unnamed", f"rc {proc.returncode}, the bad job not named"
-    return "survived", "sigma=3 finished; " + next(ln for ln in proc.stderr.splitlines() if "failed:" in ln).strip()[:120]
+    return "survived", "sigma=3 finished; " + next(ln for ln in proc.stderr.splitlines() if "job #" in ln).strip()[:120]
 
 
 DAMAGES = {"garbage row": lambda b: b + b"hello world\r\n", "NUL bytes": lambda b: b[:-12] + b"\x00" * 10 + b"\r\n",
