@@ -1,6 +1,6 @@
 """A scripted controller for ``hand`` (state): demonstrations that reach the goal orientations.
 
-Random play on Hand, and the policies this CPU can train, rarely reach a goal orientation (3 goals
+Random play on Hand, and the policies a CPU can train in hours, rarely reach a goal orientation (3 goals
 in the 64 episodes of the best TD-MPC2 run here), so the reward-model study
 (``benchmarks/reward_prediction.py env=hand data=scripted``) takes its Hand episodes from this
 controller: predictive sampling on the env's own simulator (true dynamics, no learning). At each

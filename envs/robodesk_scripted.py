@@ -1,6 +1,6 @@
 """A scripted controller for ``robodesk`` (state): demonstrations that reach the sparse rewards.
 
-Random play on RoboDesk never completes a task, and this CPU cannot afford a policy that does, so
+Random play on RoboDesk never completes a task, and a CPU cannot afford training a policy that does, so
 the reward-model study (``benchmarks/reward_prediction.py data=scripted``) takes its RoboDesk
 episodes from this hand-written controller. It reads only the state observation (the layout of
 :mod:`dreamsmooth.envs.robodesk`) and acts through the env's own action space (end-effector xyz

@@ -1,4 +1,4 @@
-"""DreamerV3 backend speed on this CPU: world-model updates/s and full updates/s (world model +
+"""DreamerV3 backend speed on the machine it runs on: world-model updates/s and full updates/s (world model +
 imagination + actor + critic) at the ``tiny`` preset and the paper's S size, vector and pixel
 inputs, plus the share of wall time a training loop spends in reward smoothing (RewardSmoothing on
 the replay write path), optionally with ``torch.compile`` of the RSSM step.

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""TD-MPC (2022, ``tdmpc``) and TD-MPC2 (``tdmpc2``) speed on this machine, side by side:
+"""TD-MPC (2022, ``tdmpc``) and TD-MPC2 (``tdmpc2``) speed on the machine it runs on, side by side:
 updates/s and planning steps/s, tiny and paper sizes.
 
     python benchmarks/speed/tdmpc_speed.py                       # both algos x presets x obs, 1 thread
