@@ -13,6 +13,18 @@ run_dir)`` (which resumes from ``run_dir``'s checkpoint if there is one) and fin
 ``results.md`` and the run's plots (``plots/``). It knows nothing about any algorithm: the
 backend is found through ``algo.entry`` and declares the observations it accepts in
 ``algo.observations``.
+
+A run dir holds one run. Its default name is built from the overridden keys with every part a
+safe file name (``runs/tdmpc2/hand/seed-1_smooth-ema``; no ``/``, ``..``, ``=`` or ``,``); an
+existing dir of the earlier naming (``seed=1,smooth=ema``) is still found. Before training,
+:func:`prepare_run_dir` refuses a run dir that holds another run (its config.yaml differs in an
+identity key, or its checkpoint lacks a config.yaml beside it), an earlier run's metrics without a
+checkpoint, and a budget below the step the run reached; the checkpoint's own record of its run
+is checked by the training loop (:mod:`dreamsmooth.backends.common.run_identity`). Every refusal
+says how to go on without losing a file; ``resume=restart`` moves the run dir's files into
+``<run dir>/archive/<time>/`` and starts a new run there. A config error removes the run dir only
+when Hydra created it for this start; in a sweep (``-m``) it fails that job alone (the error in
+the job's log), the other jobs run, and the command ends with a summary and a non-zero status.
 """
 
 from __future__ import annotations
