@@ -245,6 +245,24 @@ def test_run_names_are_readable_and_an_earlier_named_run_dir_still_resumes(tmp_p
 
 # ============================================================================ config errors and sweeps
 
+def test_only_a_folder_holding_just_what_hydra_wrote_at_this_start_is_a_stub(tmp_path):
+    def folder(name, logs=(), hydra=("config.yaml", "hydra.yaml", "overrides.yaml"), job_log=""):
+        d = tmp_path / name
+        (d / ".hydra").mkdir(parents=True)
+        for f in hydra:
+            (d / ".hydra" / f).write_text("x: 1\n")
+        (d / "run.log").write_text(job_log)
+        for f in logs:
+            (d / f).write_text("mine\n")
+        return d
+
+    assert run_mod.is_hydra_stub(folder("fresh"), "run.log")
+    assert not run_mod.is_hydra_stub(folder("user-logs", logs=("notes.log",)), "run.log")
+    assert not run_mod.is_hydra_stub(folder("user-run-log", job_log="an earlier log\n"), "run.log")
+    assert not run_mod.is_hydra_stub(folder("user-hydra", hydra=("config.yaml", "mine.txt")), "run.log")
+
+
+@pytest.mark.slow
 def test_a_config_error_in_a_users_folder_deletes_nothing(tmp_path):
     folder = tmp_path / "logs"
     folder.mkdir()
