@@ -606,7 +606,6 @@ def start_line(cfg: DictConfig, run_dir: pathlib.Path, resume_step: int | None) 
 def run(cfg: DictConfig, run_dir: str | pathlib.Path) -> dict[str, float]:
     """Validate ``cfg``, then train (or resume) the run in ``run_dir``; returns train()'s metrics."""
     from dreamsmooth.backends.common import checkpoint, progress
-
     from dreamsmooth.backends.common.run_lock import RunLock
 
     run_dir = pathlib.Path(run_dir)
