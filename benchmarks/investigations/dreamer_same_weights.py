@@ -212,7 +212,7 @@ def main() -> None:
     parser.add_argument("--out", required=True, type=Path)
     parser.add_argument("--at", type=int, nargs="+", default=[1, 2, 5, 10, 50, 100, 200, 300])
     parser.add_argument("--initial-grad", action="store_true",
-                        help="ours before 2026-12-23: windows start from the learned initial state *with* its "
+                        help="the former behaviour (before the fix of the learned initial state): windows start from the learned initial state *with* its "
                              "gradient (the reference's train_initial has none)")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -255,7 +255,7 @@ def main() -> None:
 
     lines = [f"# Same weights, same batches: ours vs the reference ({len(starts)} updates, modes for the random draws)", "",
              f"Reference: `{args.reference}` (danijar/dreamerv3 1.5.0); ours: `tiny`, float32, torch {torch.__version__}"
-             + (", `--initial-grad` (the learned initial state trained from every window start, ours before 2026-12-23)" if args.initial_grad else "") + ".", "",
+             + (", `--initial-grad` (the learned initial state trained from every window start, as ours did before the fix)" if args.initial_grad else "") + ".", "",
              "| quantity | update | reference | ours | rel. diff |", "|---|---:|---:|---:|---:|"]
     for name, (ours_key, ref_fn) in QUANTITIES.items():
         for u in args.at:

@@ -1,4 +1,4 @@
-"""Why MBPO's ensemble predicts none of the sparse rewards (the study, 2026-12-15).
+"""Why MBPO's ensemble predicts none of the sparse rewards.
 
 Fits backends/mbpo's GaussianEnsemble at the tiny preset's model settings (7 members, 5 elites,
 4 x 64 swish layers, Adam 1e-3, batch 128, held-out 0.2 of at most 1000, at most 20 epochs per
