@@ -135,8 +135,9 @@ def _mean(rows: list[dict]) -> dict[str, float]:
 
 @locked_run_dir  # run safety: one process per run dir (run_lock.py)
 def train(cfg, run_dir, build_agent) -> dict[str, float]:
-    """Train (or resume, if ``run_dir`` holds a checkpoint) the agent ``build_agent(cfg, env,
-    device)`` makes; returns the final metrics (the last evaluation's and the counters)."""
+    """Train (or resume, if ``run_dir`` holds a checkpoint) the agent ``build_agent(run, env,
+    device)`` makes (``run``: ``cfg`` read into a :class:`~.config.RunConfig`, which refuses a bad
+    value before anything is built); returns the final metrics (the last evaluation's and the counters)."""
     run_dir = pathlib.Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     run = RunConfig.from_config(cfg)  # every top-level setting, checked once; the loop reads only this
