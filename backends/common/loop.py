@@ -188,7 +188,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
     state, replay_log = load_run(run_dir, rb)
     resumed = state is not None
     if resumed:
-        check_resume(state, cfg, run_dir)  # the checkpoint is this run's (algo, env, smoothing, seed, replay)
+        check_resume(state, run, run_dir)  # the checkpoint is this run's (algo, env, smoothing, seed, replay)
         saved = state.get("smoother")
         if saved is not None and saved != smoother_settings(smoother):
             raise ValueError(f"{run_dir} was trained with smoothing {saved}, not {smoother_settings(smoother)}; "
@@ -248,7 +248,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
             "schedules": {"eval": evals.state_dict(), "checkpoint": ckpts.state_dict(),
                           "log": logs.state_dict(), "ratio": ratio.state_dict()},
             "counters": dict(counters), "rng": checkpoint.rng_state(), "sampler": sampler_state(rb),
-            "smoother": smoother_settings(smoother), "final": dict(final), "identity": run_identity(cfg)}, buffers={"replay": replay_log})
+            "smoother": smoother_settings(smoother), "final": dict(final), "identity": run_identity(run)}, buffers={"replay": replay_log})
         replay_log.prune()
         last_save = time.perf_counter()
 
