@@ -399,7 +399,7 @@ def test_prioritized_replay_priorities_survive_a_resume(tmp_path, monkeypatch):
     from them, not from the max priority that refilling the storage gives every slot."""
     from dreamsmooth.backends.common import loop
 
-    build = lambda cfg, env, device: registry.build_agent(cfg.algo.name, cfg, env, device)  # noqa: E731
+    build = lambda cfg, env, device: registry.build_agent("tdmpc", cfg, env, device)  # noqa: E731
     loop.train(make_cfg("tdmpc", steps=300, checkpoint_every=300), tmp_path, build)
     saved = checkpoint.load(tmp_path)["sampler"]
     assert saved is not None
