@@ -79,6 +79,7 @@ def test_missing_and_null_keys_take_the_defaults():
     ({"env": {"options": {}}}, r"env.name: expected an environment name"),
     ({"env": {"name": "spike", "option": {}}}, r"env: unknown keys \['option'\]; allowed: name, options"),
     ({"smooth": "gaussian"}, r"smooth: expected RewardSmoother keyword arguments"),
+    ({"eval_evry": 10}, r"unknown top-level keys \['eval_evry'\]; allowed: algo, checkpoint_every, .*eval_every"),
 ])
 def test_bad_values_are_refused_naming_the_key(change, message):
     with pytest.raises(ValueError, match=message):

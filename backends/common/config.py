@@ -133,9 +133,15 @@ class RunConfig:
         """The :class:`RunConfig` of a harness config (``DictConfig``, ``dict`` or an object with
         attributes). A missing or ``null`` key takes its default; a value of the wrong type or out of
         range raises ``ValueError`` naming the key and the allowed values; unknown keys under
-        ``replay`` too. Keys of other consumers (Hydra's ``hydra``) are ignored."""
+        ``replay`` too, and unknown top-level keys (Hydra's own ``hydra`` node aside)."""
         if isinstance(cfg, RunConfig):
             return cfg
+        top = plain(cfg)
+        if isinstance(top, Mapping):
+            allowed = {f.name for f in dataclasses.fields(cls)}
+            unknown = sorted(str(k) for k in top if k not in allowed and k != "hydra")
+            if unknown:
+                raise ValueError(f"unknown top-level keys {unknown}; allowed: {', '.join(sorted(allowed))}")
         get = lambda key: plain(cfg_get(cfg, key))  # noqa: E731
         env = get("env")
         if env is None:
