@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Does smoothing make a backend's reward model see the sparse rewards? (issue 16, part 1)
+"""Does smoothing make a backend's reward model see the sparse rewards?
 
     python benchmarks/reward_prediction.py algo=dreamer env=dmc-cartpole-balance_sparse smooth=none
     python benchmarks/reward_prediction.py -m algo=dreamer,tdmpc2,mbpo smooth=none,gaussian seed=0,1,2
@@ -647,7 +647,7 @@ def rows_by_run(run_dirs, filename: str = "rates.csv") -> list[dict]:
         for i, extra in zip(idx, plot.differing_settings([flats[i] for i in idx])):
             out[i]["settings"] = extra
         # the same config on other episodes (an env whose data changed, e.g. Crafter before and after
-        # session 14's determinism fix) is another row too: told apart by the held-out data itself
+        # its determinism fix) is another row too: told apart by the held-out data itself
         same: dict[str, list[int]] = {}
         for i in idx:
             same.setdefault(out[i]["settings"], []).append(i)

@@ -22,8 +22,7 @@ Policy (**stop at once**, from the loop, for every backend):
 
 The check runs after the optimiser step, so the update that diverged cannot be skipped or undone
 here: the run stops (skipping would need the check inside the agent, before its optimiser step).
-Cost: one ``sum`` per tensor and one device sync per update (about 0.5 ms for the tiny presets on
-a CPU); the exact per-element test runs only when a sum is non-finite (which a huge but finite
+Cost: one ``sum`` per tensor and one device sync per update; the exact per-element test runs only when a sum is non-finite (which a huge but finite
 tensor can also give: then it is not an error).
 """
 

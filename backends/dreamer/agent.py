@@ -15,8 +15,8 @@ from .world_model import WorldModel
 
 def native_bfloat16(device: torch.device) -> bool:
     """Whether ``device`` computes bfloat16 matmuls in hardware: a CUDA GPU that supports bfloat16,
-    or a CPU with AVX512-BF16 or AMX. Elsewhere torch emulates bfloat16 (AVX2: about 13x slower
-    than float32 for the S update, backends/dreamer/README.md)."""
+    or a CPU with AVX512-BF16 or AMX. Elsewhere torch emulates bfloat16, far slower than float32
+    (docs/backends.md)."""
     return _native_bfloat16(torch.device(device).type)
 
 

@@ -1,8 +1,8 @@
 """DreamerV3 actor-critic in imagination (2023 reference ``ImagActorCritic`` + ``VFunction``).
 
 DEVIATION from torchrl: :class:`DreamerV3ActorLoss` / :class:`DreamerV3ValueLoss` imagine through a
-:class:`DreamerEnv` rollout (TensorDict env machinery per imagined step; 2.8 s of a 4.4 s S-size
-update on this CPU, see shared/notes/cpu-speed.md) and decode rewards/values with the raw-space
+:class:`DreamerEnv` rollout (TensorDict env machinery per imagined step, most of an S-size update's
+time: docs/backends.md) and decode rewards/values with the raw-space
 two-hot. Here imagination is a tensor loop over :meth:`RSSM.img_step`; the maths is the reference's:
 
 - trajectory of ``H + 1`` states (the start + H imagined), actions from the policy on ``sg(state)``;

@@ -334,7 +334,7 @@ class RSSM(nn.Module):
 
         The prior logits do not feed back into the filter, so they are computed after the loop for
         all ``B x T`` beliefs in one batched call (the reference computes them inside its scan: the
-        same values; S world-model update 1.1x faster in float32, 1.3x in bfloat16).
+        same values, fewer small matmuls).
         """
         B, T = action.shape[:2]
         # the reference's window start (train_initial, or the carried state) is an input of its loss,

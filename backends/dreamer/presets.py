@@ -33,9 +33,8 @@ differ, ``paper`` takes the 2023 value:
 - 16-bit compute: the reference trains in float16 with loss scaling on a GPU (``jax.precision:
   float16``; float32 only for atari100k). ``precision='bfloat16'`` is the CPU/GPU analogue here:
   autocast of every forward pass with float32 parameters, norms, logits and losses, no loss scaling
-  needed. On a CPU with AMX it makes the S update about twice as fast (benchmarks/dreamer_speed.py);
-  on one without bfloat16 instructions (AVX2 only) it is emulated and about 13x slower, so the
-  ``paper`` default ``precision='auto'`` picks bfloat16 only where the device computes it natively.
+  needed. It is fast only where the device computes bfloat16 natively and emulated (far slower)
+  elsewhere (docs/backends.md), so the ``paper`` default ``precision='auto'`` picks it only there.
 
 ``train_ratio`` is danijar's definition: replayed steps (batch_size * batch_length per update) per
 policy step. One policy step is one agent decision; with action repeat it is several env frames.
@@ -165,20 +164,13 @@ class DreamerConfig:
 #: short sequences (8 x 16, so 128 imagination starts per update), train ratio 128 (128 replayed steps
 #: per policy step, one update per policy step), larger learning rates (model 3e-4, actor 1e-4,
 #: critic 3e-4), a shorter horizon (100, discount 0.99) so that the critic's value reaches its fixed
-#: point within the few thousand updates a CPU affords (with the paper's 333 and critic lr 1e-4 the
-#: value was still at 10% of it after 2k updates: benchmarks/results/dreamer_cpu_learning_cartpole_balance),
-#: and no carried training state (``carry_state=False``: every 16-step window starts from the initial
-#: state). With windows this short, the 2023 carry starts each one from the last state of an
-#: unrelated window, and on cartpole-balance that did not learn: at train ratio 32 neither ours nor
-#: the reference 1.5.0 beat a random policy in 20k steps, and at ratio 64 / 128 ours with the carry
-#: stayed below the same ratio without it (benchmarks/results/dreamer_vs_reference/README.md has the
-#: runs). Train ratio 128 rather than 64: at 64, both ours and the reference plateau at 500-620 on
-#: cartpole-balance after 20k policy steps (9752 updates; 3 seeds each), the return following the
-#: number of updates rather than the data (benchmarks/results/dreamer_cpu_learning_ratio128_bf16).
-#: Precision ``auto`` (bfloat16 autocast where the CPU or GPU has native bfloat16 matmuls, else
-#: float32, as ``paper``): on a CPU with AVX512-BF16 the tiny update on vector inputs is 1.4x faster in
-#: bfloat16 (no faster with pixels), which pays for part of the doubled ratio; without it, float32. Everything else (losses, unimix, free
-#: bits, KL scales, two-hot heads, return normalisation, slow critic, lambda, entropy) is the paper's.
+#: point within the few thousand updates a CPU affords, and no carried training state
+#: (``carry_state=False``: with 16-step windows the 2023 carry starts each one from the last state of
+#: an unrelated window, and with it cartpole-balance did not learn at this budget). Train ratio 128
+#: because at this size the return follows the number of updates more than the data. Precision
+#: ``auto`` as ``paper``. Everything else (losses, unimix, free bits, KL scales, two-hot heads,
+#: return normalisation, slow critic, lambda, entropy) is the paper's; the runs behind these
+#: choices: backends/dreamer/README.md.
 TINY_OVERRIDES = dict(
     precision="auto",
     deter=128,

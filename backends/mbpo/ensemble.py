@@ -15,7 +15,7 @@ behaviour of jannerm/mbpo (``mbpo/models/bnn.py``, ``constructor.py``) and faceb
   ``nll_beta > 0``: beta-NLL (Seitzer et al., ICLR 2022; not in MBPO or its references), each
   element's NLL weighted by ``stop_gradient(var ** beta)``; ``beta = 1`` gives the mean the gradient
   of a plain MSE. With ``beta = 0`` (MBPO's loss) a learned variance can explain rare large targets
-  (sparse rewards) as noise instead of fitting them (benchmarks/results/reward_prediction/, session 7).
+  (sparse rewards) as noise instead of fitting them (benchmarks/investigations/mbpo_nll_diagnosis.py).
 * Normalisation: inputs and targets standardised with the statistics of the training data at each
   :meth:`fit` (jannerm standardises inputs only; the targets here too, so that the scalar reward and
   the state deltas get comparable weight; predictions are returned in the original units).

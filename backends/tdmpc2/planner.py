@@ -77,8 +77,8 @@ class BatchedTdMpc2Planner(TdMpc2Planner):
         """Eval mode for all components while planning, restored afterwards.
 
         Same effect as torchrl's version, which walks ``module.train()``/``eval()`` recursively
-        on every call (1.8 ms per plan at the tiny size on this CPU, 0.3 ms here); we flip the flags of
-        a cached module list instead.
+        on every call, a noticeable share of a tiny-size plan; we flip the flags of a cached module
+        list instead.
         """
         if self._module_cache is None:
             roots = [self.world_model, self.policy_prior, self.q_ensemble]

@@ -1,5 +1,5 @@
 # benchmarks/reward_prediction.py's config: a backend's reward model trained offline on fixed
-# episodes, then measured on held-out episodes (issue 16 part 1). Same config groups as run.py.
+# episodes, then measured on held-out episodes. Same config groups as run.py.
 defaults:
   - algo: dreamer
   - env: dmc-cartpole-balance_sparse   # random play reaches its sparse reward in every episode
@@ -10,7 +10,7 @@ defaults:
 seed: 0                 # model initialisation and replay sampling
 data: random            # "random" (uniform random actions), "scripted" (the env's scripted controller: robodesk, hand) or the path of an earlier run dir of run.py
 script_noise: 0.3       # data=scripted: std of the Gaussian noise added to the controller's actions (action units)
-script_version: null    # data=scripted: the controller's version (null: its newest; robodesk 1 = the sessions 8-9 data, task 1 only)
+script_version: null    # data=scripted: the controller's version (null: its newest; robodesk 1 = the first study's data, task 1 only)
 data_seed: 0            # env seed of the random episodes: the same episodes for every seed and kernel
 data_cache: null        # a directory: random episodes are stored there once and reused by the other runs
 export_demos: null      # a .pt path: also write all the episodes there as demonstrations (algo.demos=<path>; backends/common/demos.py)
