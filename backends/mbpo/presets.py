@@ -1,11 +1,10 @@
 """Hyper-parameter presets of the MBPO backend and their resolution from ``cfg.algo``.
 
 ``paper``: DreamSmooth (Lee et al., ICLR 2024) Table 3 for MBPO, everything else jannerm/mbpo's
-defaults (``examples/config/*``, ``mbpo/static``, ``softlearning`` SAC) as summarised in
-``../shared/notes/paper-settings.md``:
+defaults (``examples/config/*``, ``mbpo/static``, ``softlearning`` SAC):
 
 * Table 3 "Layer Size" 512 (Hand, RoboDesk) / 256 (DMC) and "Prediction Head Size" 400 / 200.
-  The paper does not say which network each names. Read here (as in the project notes) as:
+  The paper does not say which network each names. Read here as:
   **layer size = SAC actor and critic hidden width** (``sac_hidden``; jannerm's SAC uses M=256,
   the DMC value) and **prediction head size = dynamics-model hidden width** (``model_hidden``;
   jannerm's model default 200, 400 for Humanoid). Both are ``null`` in the preset and resolved from
