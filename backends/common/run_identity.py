@@ -20,11 +20,10 @@ use a new run dir, or (benchmarks/run.py) ``resume=restart``, which moves the ru
 
 from __future__ import annotations
 
-import dataclasses
 import pathlib
 from collections.abc import Mapping
 
-from .config import ReplayConfig, cfg_get
+from .config import ReplayConfig, cfg_get, plain as _plain
 
 #: ``replay.*`` values of a config that does not set them (their one definition: config.ReplayConfig)
 REPLAY_DEFAULTS = ReplayConfig().as_dict()
@@ -34,22 +33,6 @@ CONFIG_FILE = "config.yaml"
 
 class RunIdentityError(ValueError):
     """A run dir's checkpoint belongs to another run; the message names the differing keys."""
-
-
-def _plain(value):
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-    except ImportError:  # pragma: no cover - omegaconf is a dependency
-        DictConfig = ListConfig = ()
-    if isinstance(value, (DictConfig, ListConfig)):
-        return OmegaConf.to_container(value, resolve=True)
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, tuple):
-        return [_plain(v) for v in value]
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):  # .config.RunConfig's parts
-        return _plain(dataclasses.asdict(value))
-    return value
 
 
 def run_identity(cfg) -> dict:
