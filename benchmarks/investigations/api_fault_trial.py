@@ -1,6 +1,6 @@
 """Does the smoothing API refuse what it cannot smooth correctly?
 
-About 120 bad or borderline inputs to the public API (RewardSmoother's constructor and call,
+144 bad or borderline inputs to the public API (RewardSmoother's constructor and call,
 ``smooth_segments``, RewardSmoothing's constructor, ``extend`` and ``flush``), each classified as
 
 - ``refused``: a ValueError / KeyError / TypeError / RuntimeError whose message names the parameter
