@@ -408,16 +408,9 @@ def write_atomic(path: pathlib.Path, text: str) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
-    try:
-        fd = os.open(path.parent, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
+    from dreamsmooth.backends.common.checkpoint import fsync_dir
+
+    fsync_dir(path.parent)
 
 
 def _has_rows(path: pathlib.Path) -> bool:

@@ -194,6 +194,20 @@ def _wait_for_checkpoint(proc, run_dir, at_least, timeout=240):
     return None
 
 
+def _kill_after_checkpoint(proc, run_dir, at_least):
+    """SIGKILL the run ``proc`` once ``run_dir`` holds a checkpoint of step >= ``at_least``; returns
+    that step."""
+    try:
+        killed = _wait_for_checkpoint(proc, run_dir, at_least)
+        assert killed is not None, "the run did not reach its checkpoint in time"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return killed
+
+
 @pytest.mark.parametrize("algo", registry.names())
 @pytest.mark.parametrize("num_envs", [1, 2])
 def test_resume_after_sigkill(tmp_path, algo, num_envs):
@@ -202,14 +216,7 @@ def test_resume_after_sigkill(tmp_path, algo, num_envs):
     cfg = make_cfg(algo, steps=600, smooth=GAUSS, algo_overrides={"num_envs": num_envs}, eval_every=300)
     cmd, env, proc = _start(tmp_path, cfg)
     run_dir = tmp_path / "run"
-    try:
-        killed = _wait_for_checkpoint(proc, run_dir, 200)
-        assert killed is not None, "the run did not reach its checkpoint in time"
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    _kill_after_checkpoint(proc, run_dir, 200)
     before, tr_before, st_before = stored(cfg, run_dir)
     assert st_before["step"] < 600 and len(stored_steps(before)) + tr_before.pending_steps == st_before["step"]
     out = subprocess.run(cmd, env=env, timeout=400, capture_output=True, text=True)
@@ -569,14 +576,7 @@ def test_prioritized_windows_after_sigkill_and_resume_equal_those_of_an_uninterr
     cfg = make_cfg("tdmpc", steps=400, env_options=DETERMINISTIC_SPIKE, eval_every=0, checkpoint_minutes=1e6)
     cmd, env, proc = _start(tmp_path, cfg)
     run_dir = tmp_path / "run"
-    try:
-        killed = _wait_for_checkpoint(proc, run_dir, 200)
-        assert killed is not None, "the run did not reach its checkpoint in time"
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    _kill_after_checkpoint(proc, run_dir, 200)
     resumed_from = checkpoint.saved_step(run_dir)
     assert 200 <= resumed_from < 400
     shutil.copytree(run_dir, tmp_path / "control")

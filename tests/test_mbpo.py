@@ -285,23 +285,14 @@ def test_the_models_training_set_is_every_written_transition_once(tmp_path, num_
 def test_the_models_training_set_after_sigkill_and_resume(tmp_path):
     """A real run killed with SIGKILL after a checkpoint, then resumed: the agent's training set is
     rebuilt from the restored replay plus what the resume flushed and collected, every step once."""
-    import signal
-
-    from test_backends import _start, _wait_for_checkpoint
+    from test_backends import _kill_after_checkpoint, _start
 
     gauss = {"kernel": "gaussian", "sigma": 2.0}
     cfg = cfg_for(env_options={"reward": "dense"}, smooth=gauss, steps=600)
     cfg.eval_every = 0
     cmd, env, proc = _start(tmp_path, cfg)
     run_dir = tmp_path / "run"
-    try:
-        killed = _wait_for_checkpoint(proc, run_dir, 200)
-        assert killed is not None, "the run did not reach its checkpoint in time"
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    killed = _kill_after_checkpoint(proc, run_dir, 200)
     seen = {}
 
     def spy_build(cfg, env, device):

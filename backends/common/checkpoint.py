@@ -111,7 +111,8 @@ def digest(path, fsync: bool = False) -> dict:
     return {"size": size, "sha256": h.hexdigest()}
 
 
-def _fsync_dir(path: pathlib.Path) -> None:
+def fsync_dir(path: pathlib.Path) -> None:
+    """fsync a folder so that a rename into it survives a crash (best effort: errors are ignored)."""
     try:
         fd = os.open(path, os.O_RDONLY)
     except OSError:
@@ -298,7 +299,7 @@ def save(run_dir, state: dict, buffers: Mapping | None = None, keep: int = KEEP)
     for path in sorted(p for p in tmp.rglob("*") if p.is_file()):
         files[path.relative_to(tmp).as_posix()] = digest(path, fsync=True)
     for d in [tmp, *(p for p in tmp.rglob("*") if p.is_dir())]:
-        _fsync_dir(d)
+        fsync_dir(d)
     existing = generations(run_dir)
     number = 1 + max((g.number for g in existing), default=0)
     manifest = {"format": FORMAT, "generation": number, "step": step, "written_at": time.time(),
@@ -307,7 +308,7 @@ def save(run_dir, state: dict, buffers: Mapping | None = None, keep: int = KEEP)
         f.write(json.dumps(manifest, indent=1))
         f.flush()
         os.fsync(f.fileno())
-    _fsync_dir(tmp)
+    fsync_dir(tmp)
     # swap in: the current newest keeps its content under its generation's name
     if final.exists():
         current = next((g for g in existing if g.path == final), None)
@@ -316,9 +317,9 @@ def save(run_dir, state: dict, buffers: Mapping | None = None, keep: int = KEEP)
             _remove(aside)
         os.replace(final, aside)
     os.replace(tmp, final)
-    _fsync_dir(run_dir)
+    fsync_dir(run_dir)
     _rotate(run_dir, keep)
-    _fsync_dir(run_dir)
+    fsync_dir(run_dir)
     return final
 
 
