@@ -274,7 +274,9 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
                 random_policy = counters["agent_steps"] < spec.learning_starts
                 chunks, finished = stepper.collect(n, random_policy=random_policy)
                 for chunk in chunks:  # one env's entries each (reset entries make their lengths differ)
-                    observed(written_entries(rb, rb.extend(chunk)))
+                    written = rb.extend(chunk)
+                    if observe is not None:  # read back only for an agent that observes
+                        observed(written_entries(rb, written))
                 counters["agent_steps"] += n * num_envs
                 clock.set(counters["agent_steps"], counters["updates"])
                 step = counters["agent_steps"]
