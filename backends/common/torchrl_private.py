@@ -60,6 +60,8 @@ TD-MPC2 (``torchrl.trainers.algorithms.configs.modules``, ``torchrl.modules.plan
 Envs (``torchrl.envs.GymWrapper``, ``DMControlWrapper``)
     ``_env``: :func:`wrapped_env`, the library env a torchrl wrapper holds (for its episode
         limit); the wrappers keep it only under this name.
+    ``ParallelEnv._workers``: :func:`batched_env_workers`, the worker processes (to name the one
+        that died, :mod:`.env_pool`); torchrl keeps them only under this name.
 
 C++ extension
     ``torchrl._torchrl`` ``SumSegmentTreeFp32`` / ``MinSegmentTreeFp32``:
@@ -226,6 +228,11 @@ def wrapped_env(env) -> Any | None:
     """The library env (gymnasium, dm_control) a torchrl ``GymWrapper`` / ``DMControlWrapper``
     holds, or ``None`` if ``env`` is not such a wrapper."""
     return getattr(env, "_env", None)
+
+
+def batched_env_workers(env) -> list:
+    """The worker processes (``multiprocessing.Process``) of a started torchrl ``ParallelEnv``."""
+    return list(getattr(env, "_workers", None) or [])
 
 
 def priority_tree_types() -> list:

@@ -1,0 +1,319 @@
+"""The run's training envs for a worker count: in this process, or in worker processes.
+
+``env.workers`` (:class:`~.config.EnvConfig`) chooses:
+
+- ``0`` (the default): :class:`InProcessEnvs`, the ``num_envs`` envs in this process, stepped one
+  after another.
+- ``N >= 1``: :class:`WorkerEnvs`, the envs in ``N`` worker processes of torchrl's
+  :class:`~torchrl.envs.ParallelEnv` (``num_envs / N`` envs per worker, in a
+  :class:`~torchrl.envs.SerialEnv` when that is more than one; ``N`` must divide ``num_envs``).
+  All workers step at once; the learner's process waits on the pipes (``use_buffers=False``: no
+  busy-wait on shared-memory flags, which would take a core from the workers).
+- ``auto``: ``num_envs`` workers where the machine has more usable cores than envs (one for the
+  learner), else ``0`` (:func:`resolve_workers`).
+
+Both present the same interface to :class:`~.collect.EnvStepper`: ``reset(indices)``,
+``step(tds)`` (one unbatched TensorDict per env, all envs), ``rand_action(i, td)``,
+``set_seed(i, seed)``, ``spec_env`` (an env with one env's specs) and ``close()``.
+
+What does not change with the worker count (``tests/test_env_workers.py`` compares the stored
+replay of ``workers=0`` and ``workers=2`` entry by entry):
+
+- env ``i`` is built by :func:`.loop.make_env` with seed ``seed + i`` wherever it runs, and every
+  later ``set_seed`` (a resume's reseeding) is applied to it in the same order;
+- random actions are drawn in the learner's process, from ``spec_env``'s action spec, one draw
+  per env and step in env order, as in-process envs draw them (``env.rand_action``);
+- an env's episode end resets only that env (``"_reset"`` masks), so each env keeps its stream,
+  its stream ids and its smoothing stream.
+
+``agent.wrap_env`` (action scaling, float observations: the backends' :func:`.actions.unit_action_env`)
+is applied once to the batched ``ParallelEnv`` in the learner's process, so its transforms run
+batched on all envs' data; it is not sent to the workers (it is a bound method of the agent).
+
+Workers are started with the ``forkserver`` method: a clean server process (a fresh interpreter,
+started once per learner process) imports this module, torch, torchrl and :mod:`dreamsmooth.envs`
+once (:data:`PRELOAD`), and each worker is forked from it, so MuJoCo's EGL/OSMesa context is
+created in the worker and none is inherited from the learner's process (as with ``spawn``), while
+a worker starts without importing everything again. They start lazily, on the first reset, so
+that a resume's reseeding costs no restart; they ignore SIGINT (the learner handles Ctrl-C and
+closes them). A worker that dies (its env crashed, or it was killed) ends the step with
+:class:`EnvWorkerError` naming the env and the worker; the pipes have a deadline
+(``step_timeout`` seconds), so a stuck worker cannot hang the run. Nothing is written when that
+happens: the newest checkpoint stays as it was.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import signal
+import time
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+#: ``env.workers`` values besides the integers >= 0
+AUTO = "auto"
+#: what the forkserver imports once, before it forks the workers
+PRELOAD = ["torch", "torchrl.envs", "dreamsmooth.envs", __name__, __package__ + ".loop"]
+
+
+class EnvWorkerError(RuntimeError):
+    """A worker process of :class:`WorkerEnvs` died or stopped answering."""
+
+
+def usable_cores() -> int:
+    """CPU cores this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def resolve_workers(workers: int | str, num_envs: int, cores: int | None = None) -> int:
+    """The worker count of ``env.workers`` for ``num_envs`` envs: an integer is checked (``0`` or
+    a divisor of ``num_envs``); ``auto`` is ``num_envs`` where ``cores`` (default: the usable
+    cores) exceeds ``num_envs`` (a core for each env's worker and one for the learner), else ``0``.
+    A bad value raises ``ValueError`` naming ``env.workers`` and the allowed values."""
+    if workers == AUTO:
+        cores = usable_cores() if cores is None else int(cores)
+        return num_envs if cores > num_envs else 0
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
+        raise ValueError(f"env.workers: expected an integer >= 0 or {AUTO!r}, got {workers!r}")
+    if workers and num_envs % workers:
+        divisors = [d for d in range(1, num_envs + 1) if num_envs % d == 0]
+        raise ValueError(f"env.workers={workers} does not divide algo.num_envs={num_envs} (each worker "
+                         f"holds the same number of envs); allowed: 0, {AUTO}, "
+                         f"{', '.join(map(str, divisors))}")
+    return workers
+
+
+def make_pool(name: str, options: dict, seed: int, num_envs: int, workers: int | str, wrap, first_env=None,
+              step_timeout: float = 600.0):
+    """The ``num_envs`` training envs of a run, env ``i`` seeded ``seed + i`` and wrapped by
+    ``wrap`` (``agent.wrap_env``): :class:`InProcessEnvs` for ``workers`` 0, else
+    :class:`WorkerEnvs` (``workers`` resolved by :func:`resolve_workers`). ``first_env``: env 0,
+    already built in this process (the agent was built from it): the in-process pool uses it, the
+    worker pool keeps it (wrapped) for its specs only."""
+    from .loop import make_env
+
+    count = resolve_workers(workers, num_envs)
+    if first_env is None:
+        first_env = make_env(name, options, seed)
+    if count == 0:
+        raw = [first_env] + [make_env(name, options, seed + i) for i in range(1, num_envs)]
+        return InProcessEnvs([wrap(e) for e in raw])
+    return WorkerEnvs(name, options, [seed + i for i in range(num_envs)], count, wrap, wrap(first_env),
+                      step_timeout=step_timeout)
+
+
+class InProcessEnvs:
+    """``envs`` in this process: each reset and step runs here, one env after another."""
+
+    def __init__(self, envs: Sequence):
+        self.envs = list(envs)
+        self.spec_env = self.envs[0]
+        self.workers = 0
+
+    def __len__(self) -> int:
+        return len(self.envs)
+
+    def reset(self, indices: Sequence[int]) -> list[TensorDictBase]:
+        return [self.envs[i].reset() for i in indices]
+
+    def step(self, tds: Sequence[TensorDictBase]) -> list[TensorDictBase]:
+        return [env.step(td) for env, td in zip(self.envs, tds)]
+
+    def rand_action(self, i: int, td: TensorDictBase) -> torch.Tensor:
+        return self.envs[i].rand_action(td).get("action")
+
+    def set_seed(self, i: int, seed: int) -> None:
+        self.envs[i].set_seed(seed)
+
+    def close(self) -> None:
+        for env in self.envs:
+            try:
+                env.close()
+            except Exception:  # noqa: BLE001 - closing must not hide the run's own error
+                pass
+
+
+def _quiet_worker() -> None:
+    # the learner's process handles Ctrl-C (a checkpoint, then it closes the workers)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def worker_env(name: str, options: dict, seeds: Sequence[int]):
+    """One env, built in a worker process: :func:`.loop.make_env` with ``seeds[0]``, then
+    ``set_seed`` with each later seed, in order (what the in-process env went through)."""
+    _quiet_worker()
+    from .loop import make_env
+
+    env = make_env(name, options, int(seeds[0]))
+    for s in seeds[1:]:
+        env.set_seed(int(s))
+    return env
+
+
+def worker_envs(name: str, options: dict, seed_lists: Sequence[Sequence[int]]):
+    """A worker's envs: one :func:`worker_env`, or a :class:`~torchrl.envs.SerialEnv` of several
+    (module-level, so that ``functools.partial`` of it pickles for ``spawn``)."""
+    _quiet_worker()
+    if len(seed_lists) == 1:
+        return worker_env(name, options, seed_lists[0])
+    from torchrl.envs import SerialEnv
+
+    return SerialEnv(len(seed_lists), [functools.partial(worker_env, name, options, list(s)) for s in seed_lists])
+
+
+class WorkerEnvs:
+    """``len(seeds)`` envs ``name`` in ``workers`` worker processes (torchrl ``ParallelEnv``), wrapped
+    by ``wrap`` in this process; env ``i`` lives in worker ``i // (len(seeds) // workers)``.
+
+    ``spec_env``: an env in this process with one env's (wrapped) specs; random actions are drawn
+    from it. ``step_timeout``: seconds a reset or step may take before :class:`EnvWorkerError`.
+    """
+
+    def __init__(self, name: str, options: dict, seeds: Sequence[int], workers: int, wrap, spec_env,
+                 step_timeout: float = 600.0, start_method: str = "forkserver"):
+        if workers < 1 or len(seeds) % workers:
+            raise ValueError(f"env.workers={workers} must be >= 1 and divide the {len(seeds)} envs")
+        self.name, self.options = str(name), dict(options)
+        self.seed_lists = [[int(s)] for s in seeds]
+        self.workers, self.per_worker = int(workers), len(seeds) // workers
+        self.wrap, self.spec_env = wrap, spec_env
+        self.step_timeout, self.start_method = float(step_timeout), start_method
+        self.env = None  # the wrapped ParallelEnv, once started
+        self._parallel = None
+
+    def __len__(self) -> int:
+        return len(self.seed_lists)
+
+    # ------------------------------------------------------------------ processes
+    def _start(self):
+        import multiprocessing
+
+        from torchrl.envs import ParallelEnv
+
+        if self.start_method == "forkserver":
+            multiprocessing.get_context("forkserver").set_forkserver_preload(PRELOAD)
+        k = self.per_worker
+        fns = [functools.partial(worker_envs, self.name, self.options, self.seed_lists[w * k:(w + 1) * k])
+               for w in range(self.workers)]
+        parallel = ParallelEnv(self.workers, fns, mp_start_method=self.start_method, use_buffers=False,
+                               metadata_from_workers=True, shutdown_timeout=5.0, daemon=True,
+                               num_threads=torch.get_num_threads())  # the learner's threads stay as set
+        self._parallel = parallel
+        parallel.BATCHED_PIPE_TIMEOUT = self.step_timeout  # the learner's deadline on each reset/step
+        self.env = self.wrap(parallel)
+        return self.env
+
+    def worker_processes(self) -> list:
+        """The worker processes (``multiprocessing.Process``; empty before the first reset)."""
+        if self._parallel is None:
+            return []
+        from .torchrl_private import batched_env_workers
+
+        return batched_env_workers(self._parallel)
+
+    def _failed(self, err: BaseException) -> EnvWorkerError:
+        procs = self.worker_processes()
+        deadline = time.monotonic() + 2.0  # a closed pipe can come a moment before the exit status
+        while True:
+            dead = [(w, p) for w, p in enumerate(procs) if not p.is_alive()]
+            if dead or time.monotonic() > deadline:
+                break
+            time.sleep(0.05)
+        k = self.per_worker
+        if dead:
+            w, p = dead[0]
+            code = p.exitcode
+            how = (f"killed by {signal.Signals(-code).name}" if code is not None and code < 0
+                   else f"exit code {code}")
+            envs = list(range(w * k, (w + 1) * k))
+            msg = (f"env worker {w} (pid {p.pid}) of {self.name!r} stopped ({how}) while stepping env"
+                   f"{'s' if k > 1 else ''} {', '.join(map(str, envs))}; the run stops here, its newest "
+                   "checkpoint is intact: run the same command again to resume")
+        else:
+            msg = (f"the env workers of {self.name!r} did not answer ({type(err).__name__}: {err}); "
+                   "the run stops here, its newest checkpoint is intact")
+        self.close()
+        return EnvWorkerError(msg)
+
+    def _call(self, fn, *args):
+        env = self.env if self.env is not None else self._start()
+        try:
+            return fn(env, *args)
+        except (RuntimeError, EOFError, OSError) as err:
+            raise self._failed(err) from err
+
+    # ------------------------------------------------------------------ the stepper's interface
+    @property
+    def batch_shape(self) -> torch.Size:
+        return torch.Size([self.workers] if self.per_worker == 1 else [self.workers, self.per_worker])
+
+    def reset(self, indices: Sequence[int]) -> list[TensorDictBase]:
+        """Reset envs ``indices`` only (a ``"_reset"`` mask); their reset TensorDicts, in order."""
+        n = len(self)
+        mask = torch.zeros(n, 1, dtype=torch.bool)
+        mask[list(indices)] = True
+
+        def run(env):
+            shape = self.batch_shape
+            td = TensorDict({key: mask.reshape(*shape, 1) for key in env.reset_keys}, batch_size=shape)
+            return env.reset(td).reshape(n)
+
+        out = self._call(run)
+        return [out[i].clone() for i in indices]
+
+    def step(self, tds: Sequence[TensorDictBase]) -> list[TensorDictBase]:
+        """Step every env with its ``td``'s action (only the action and state keys go to the
+        workers); each ``td`` gets its ``"next"`` entry, as ``env.step`` gives it."""
+        def run(env):
+            keys = [*env.action_keys, *env.full_state_spec.keys(True, True)]
+            inp = torch.stack([td.select(*keys, strict=False) for td in tds]).reshape(self.batch_shape)
+            return env.step(inp).get("next").reshape(len(tds))
+
+        nxt = self._call(run)
+        for i, td in enumerate(tds):
+            td.set("next", nxt[i].clone())
+        return list(tds)
+
+    def rand_action(self, i: int, td: TensorDictBase) -> torch.Tensor:
+        return self.spec_env.rand_action(td).get("action")
+
+    def set_seed(self, i: int, seed: int) -> None:
+        """Reseed env ``i`` (after those before it): a started pool restarts its workers, which
+        rebuild every env through the same seeds."""
+        self.seed_lists[i].append(int(seed))
+        if self.env is not None:
+            self.close()
+
+    def close(self) -> None:
+        """Stop the workers (those still alive are asked to close, then terminated)."""
+        parallel, self._parallel, self.env = self._parallel, None, None
+        if parallel is None:
+            return
+        procs = []
+        try:
+            from .torchrl_private import batched_env_workers
+
+            procs = list(batched_env_workers(parallel))
+        except Exception:  # noqa: BLE001
+            pass
+        if any(not p.is_alive() for p in procs):  # a dead worker cannot answer a close: stop the others
+            for p in procs:
+                if p.is_alive():
+                    p.kill()
+        try:
+            parallel.close(raise_if_closed=False)
+        except Exception:  # noqa: BLE001 - closing must not hide the run's own error
+            pass
+        for p in procs:
+            try:
+                p.join(timeout=5)
+                if p.is_alive():
+                    p.kill()
+            except ValueError:  # torchrl closed the process object: it has been joined
+                pass
