@@ -13,6 +13,10 @@ metric's :attr:`TaskMetrics.keys` (the ``("next", key)`` entries the env writes,
 
 Units: ``score`` is in the family's own unit (see each class); every subtask value is a success
 rate in percent: the share of the episodes in which that subtask happened at least once.
+
+Training episodes: a family whose benchmark scores the agent's *training* episodes (Crafter:
+:class:`CrafterScore`) also gives an accumulator, :meth:`TaskMetrics.running`, that the training
+loop updates with each finished episode's last step and logs as ``train/score``.
 """
 
 from __future__ import annotations
@@ -79,6 +83,11 @@ class TaskMetrics:
         """The default: ``score`` = mean raw return over ``episodes``, no subtasks."""
         _need_episodes(episodes)
         return {"score": float(np.mean([_steps(ep, "reward").astype(np.float64).sum() for ep in episodes]))}
+
+    def running(self):
+        """A new accumulator of this metric over training episodes (see :class:`CrafterScore` for
+        its protocol), or ``None`` where the family logs none (the default)."""
+        return None
 
 
 class ReturnMetrics(TaskMetrics):
@@ -148,6 +157,78 @@ class CrafterMetrics(TaskMetrics):
         out = {"score": crafter_score(rates)}
         out.update({name: 100.0 * float(r) for name, r in zip(self.subtasks, rates)})
         return out
+
+    def running(self) -> CrafterScore:
+        return CrafterScore(self.subtasks)
+
+
+class CrafterScore:
+    """The Crafter score over every training episode so far, one finished episode at a time.
+
+    The benchmark's score (Hafner 2021; crafter's ``analysis/common.py``): an achievement's success
+    rate is the share of the episodes in which it was unlocked at least once, and the score is
+    :func:`crafter_score` of those rates, over all the agent's training episodes.
+
+    The accumulator protocol the training loop uses (:meth:`TaskMetrics.running`):
+
+    - :attr:`keys`: the per-step entries it reads at an episode's *last* step (``("next", key)``).
+    - :meth:`update`: adds one finished episode and returns that episode's log row, bare names
+      (the loop prefixes ``train/``): ``"score"`` the score in percent over all episodes so far,
+      ``"achievement/<name>"`` 1.0 if ``name`` was unlocked in this episode, else 0.0.
+    - :meth:`state_dict` / :meth:`load_state_dict`: plain ints and strings, checkpointed so that
+      a resumed run's score still covers every episode before the interruption.
+    """
+
+    keys = ("achievements",)
+
+    def __init__(self, achievements: Sequence[str]):
+        self.achievements = tuple(achievements)
+        if not self.achievements:
+            raise ValueError("achievements: need at least one achievement name, got none")
+        self.episodes = 0
+        self.unlocked_in = np.zeros(len(self.achievements), dtype=np.int64)  # [N] episodes with each
+
+    def update(self, last_step: Mapping[str, np.ndarray]) -> dict[str, float]:
+        """Adds one episode from its last step's ``"achievements"`` (bool ``[N]``, unlocked so far
+        in the episode; a leading singleton axis is accepted)."""
+        if "achievements" not in last_step:
+            raise KeyError(f"the episode's last step has no 'achievements' entry (it has {sorted(last_step)})")
+        a = np.asarray(last_step["achievements"])
+        if a.size != len(self.achievements) or a.shape[-1] != len(self.achievements):
+            raise ValueError(f"achievements must have shape [{len(self.achievements)}] (one flag per "
+                             f"achievement), got {a.shape}")
+        unlocked = a.reshape(-1).astype(bool)
+        self.episodes += 1
+        self.unlocked_in += unlocked
+        out = {f"achievement/{name}": float(u) for name, u in zip(self.achievements, unlocked)}
+        out["score"] = self.score()
+        return out
+
+    def success_rates(self) -> np.ndarray:
+        """``[N]`` fractions: per achievement, the share of the episodes so far that unlocked it."""
+        if self.episodes == 0:
+            raise ValueError("the Crafter score needs at least one finished episode, got none")
+        return self.unlocked_in / self.episodes
+
+    def score(self) -> float:
+        """:func:`crafter_score` (percent) of :meth:`success_rates`."""
+        return crafter_score(self.success_rates())
+
+    def state_dict(self) -> dict:
+        return {"achievements": list(self.achievements), "episodes": int(self.episodes),
+                "unlocked_in": [int(x) for x in self.unlocked_in]}
+
+    def load_state_dict(self, state: Mapping) -> None:
+        names = tuple(state.get("achievements", ()))
+        if names != self.achievements:
+            raise ValueError(f"the saved Crafter score counts the achievements {list(names)}, "
+                             f"not {list(self.achievements)}")
+        episodes, unlocked_in = int(state["episodes"]), np.asarray(state["unlocked_in"], dtype=np.int64)
+        if episodes < 0 or unlocked_in.shape != self.unlocked_in.shape or np.any(unlocked_in < 0) \
+                or np.any(unlocked_in > episodes):
+            raise ValueError(f"the saved Crafter score is inconsistent: {episodes} episodes, "
+                             f"unlocked_in {unlocked_in.tolist()}")
+        self.episodes, self.unlocked_in = episodes, unlocked_in
 
 
 class SuccessMetrics(TaskMetrics):

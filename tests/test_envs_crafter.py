@@ -160,3 +160,16 @@ def test_insertion_ordered_set_keeps_insertion_order_and_set_errors():
     assert list(s) == items[:10] + items[11:] and len(s) == 49 and items[10] not in s and items[11] in s
     with pytest.raises(KeyError):
         s.remove(items[10])
+
+
+def test_crafter_last_step_achievements_are_crafters_unlocks():
+    """The episode record train/score reads (the last step's ``achievements``) is crafter's own
+    ``info['achievements']`` counts thresholded at >= 1, as crafter's analysis scores them."""
+    env = make("crafter", seed=2, length=150)
+    env.set_seed(2)
+    td = env.rollout(150, break_when_any_done=True)
+    counts = env.base_env._env.env._player.achievements  # crafter's info['achievements'] at the end
+    assert td["next", "done"][-1].item()
+    expected = np.array([counts[name] >= 1 for name in ACHIEVEMENTS])
+    assert expected.any()  # random play unlocks something in 150 steps (wake_up at least)
+    np.testing.assert_array_equal(td["next", "achievements"][-1].numpy(), expected)

@@ -93,6 +93,116 @@ def test_crafter_score_extremes_and_errors():
         task_metrics("crafter").summarise([_ep(reward=[0.0], achievements=np.zeros((1, 5), bool))])
 
 
+# ------------------------------------------------------------------ Crafter: train/score
+
+def _unlocked(*names):
+    """A last step's ``achievements``: bool [22], set for ``names``."""
+    return {"achievements": np.array([a in names for a in ACHIEVEMENTS])}
+
+
+def test_crafter_training_score_hand_computed():
+    """Crafter's analysis (analysis/common.py): percent = 100 * share of episodes with the
+    achievement's count >= 1; score = exp(mean_i log(1 + percent_i)) - 1 over the 22 achievements."""
+    acc = task_metrics("crafter").running()
+    row1 = acc.update(_unlocked("collect_wood", "place_table"))
+    row2 = acc.update(_unlocked("collect_wood"))
+    row3 = acc.update(_unlocked("wake_up"))
+    # after 1 episode: wood 100 %, table 100 %, 20 others 0 %
+    assert row1["score"] == pytest.approx(math.exp((2 * math.log(101) + 20 * math.log(1)) / 22) - 1, rel=1e-12)
+    # after 2: wood 100 %, table 50 %
+    assert row2["score"] == pytest.approx(math.exp((math.log(101) + math.log(51)) / 22) - 1, rel=1e-12)
+    # after 3: wood 2/3 = 66.67 %, table 1/3, wake_up 1/3
+    wood, third = 200 / 3, 100 / 3
+    expected = math.exp((math.log(1 + wood) + 2 * math.log(1 + third)) / 22) - 1
+    assert row3["score"] == pytest.approx(expected, rel=1e-12)
+    assert row3["score"] == pytest.approx(0.67036, abs=1e-5)  # (67.67 * 34.33 ** 2) ** (1/22) - 1
+    assert acc.score() == row3["score"]
+    # per episode: 0/1 whether it unlocked each achievement, the 22 of them and the score
+    assert row2["achievement/collect_wood"] == 1.0 and row2["achievement/place_table"] == 0.0
+    assert sum(row3[f"achievement/{a}"] for a in ACHIEVEMENTS) == 1.0
+    assert len(row3) == 22 + 1
+    np.testing.assert_allclose(acc.success_rates()[[ACHIEVEMENTS.index("collect_wood"),
+                                                    ACHIEVEMENTS.index("wake_up")]], [2 / 3, 1 / 3])
+
+
+def test_crafter_training_score_survives_a_state_dict_round_trip(tmp_path):
+    episodes = [_unlocked("collect_wood", "place_table"), _unlocked("collect_wood"), _unlocked(),
+                _unlocked("wake_up", "collect_sapling")]
+    straight = task_metrics("crafter").running()
+    for ep in episodes:
+        uninterrupted = straight.update(ep)
+    first = task_metrics("crafter").running()
+    for ep in episodes[:2]:
+        first.update(ep)
+    torch.save(first.state_dict(), tmp_path / "s.pt")  # as the checkpoint stores it, loaded safely
+    resumed = task_metrics("crafter").running()
+    resumed.load_state_dict(torch.load(tmp_path / "s.pt", weights_only=True))
+    for ep in episodes[2:]:
+        after = resumed.update(ep)
+    assert after == uninterrupted and resumed.episodes == 4
+
+
+def test_crafter_training_score_errors():
+    acc = task_metrics("crafter").running()
+    with pytest.raises(ValueError, match="at least one finished episode"):
+        acc.score()
+    with pytest.raises(ValueError, match="shape \\[22\\]"):
+        acc.update({"achievements": np.zeros(5, bool)})
+    with pytest.raises(KeyError, match="achievements"):
+        acc.update({"reward": np.zeros(1)})
+    state = acc.state_dict()
+    with pytest.raises(ValueError, match="achievements"):
+        acc.load_state_dict({**state, "achievements": ["collect_wood"]})
+    with pytest.raises(ValueError, match="inconsistent"):
+        acc.load_state_dict({**state, "episodes": 1, "unlocked_in": [2] * 22})
+    # families whose benchmark scores evaluation episodes only have no running score
+    assert task_metrics("hand").running() is None and task_metrics("dmc-cartpole-swingup").running() is None
+
+
+def _crafter_run_cfg(steps):
+    from omegaconf import OmegaConf
+
+    # DreamerV3 (the backend with discrete actions), random actions throughout (prefill > steps):
+    # the loop's logging is what is tested, not learning
+    return OmegaConf.create(dict(
+        algo={"name": "dreamer", "preset": "tiny", "prefill": 10_000, "batch_size": 4, "batch_length": 16,
+              "collect_chunk": 25, "num_envs": 2},
+        env=dict(name="crafter", options={"length": 60}), smooth={"kernel": "none"}, seed=0, steps=steps,
+        eval_every=10**6, eval_episodes=1, checkpoint_every=steps, device="cpu", logger="csv", threads=1,
+        progress=False))
+
+
+def test_crafter_run_logs_train_score_over_all_episodes_across_a_resume(tmp_path):
+    """A short real Crafter run, 2 envs, stopped and resumed: every finished episode's row has
+    train/achievement/<name> (0/1) and train/score = the score of all episode rows so far."""
+    pytest.importorskip("crafter")
+    import csv
+    import warnings
+
+    from dreamsmooth.backends import registry
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # no update in a random-action run: the loop warns
+        registry.train_fn("dreamer")(_crafter_run_cfg(240), tmp_path)
+        registry.train_fn("dreamer")(_crafter_run_cfg(480), tmp_path)  # resumes from step 240
+    with open(tmp_path / "metrics.csv", newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r.get(metrics.TRAIN_SCORE)]
+    keys = [metrics.train_achievement_key(a) for a in ACHIEVEMENTS]
+    unlocked = np.array([[float(r[k]) for k in keys] for r in rows])  # [episodes, 22]
+    assert set(np.unique(unlocked)) <= {0.0, 1.0} and unlocked.any()
+    # both envs' episodes (length <= 60, 240 steps per env): at least 4 per env
+    assert len(rows) >= 8 and sum(float(r[metrics.TRAIN_LENGTH]) for r in rows) <= 480
+    steps = np.array([int(r["step"]) for r in rows])
+    assert (steps <= 240).any() and (steps > 240).any()
+    for i, r in enumerate(rows):
+        percent = 100.0 * unlocked[: i + 1].mean(axis=0)
+        assert float(r[metrics.TRAIN_SCORE]) == pytest.approx(np.exp(np.mean(np.log(1 + percent))) - 1, abs=1e-5)
+    # a score restarted at the resume would count only the later episodes, and differ
+    later = steps > 240
+    restarted = np.exp(np.mean(np.log(1 + 100.0 * unlocked[later].mean(axis=0)))) - 1
+    assert float(rows[-1][metrics.TRAIN_SCORE]) != pytest.approx(restarted, abs=1e-5)
+
+
 # ------------------------------------------------------------------ return families, errors
 
 @pytest.mark.parametrize("name", ["dmc-cartpole-swingup", "atari-pong", "spike"])

@@ -22,7 +22,11 @@ Evaluation (every ``eval_every`` agent steps, greedy policy, ``eval_episodes`` e
   :data:`EVAL_FALSE_POSITIVE_RATE`.
 
 Training: :data:`TRAIN_RETURN`, :data:`TRAIN_RETURN_SMOOTHED`, :data:`TRAIN_LENGTH` per finished
-episode; the counters :data:`AGENT_STEPS`, :data:`ENV_STEPS`, :data:`UPDATES`, :data:`EPISODES`,
+episode; where the env's task metric has a running form (:meth:`dreamsmooth.envs.scoring.TaskMetrics.running`:
+Crafter), also per finished episode :data:`TRAIN_SCORE`, the benchmark's score over *all* training
+episodes so far (Crafter's score in %, as crafter's own analysis computes it; checkpointed, so it
+spans resumes), and ``train/achievement/<name>`` (:func:`train_achievement_key`): 1 if the episode
+unlocked the achievement, else 0 (the mean of a column over episodes is its success rate); the counters :data:`AGENT_STEPS`, :data:`ENV_STEPS`, :data:`UPDATES`, :data:`EPISODES`,
 :data:`FPS` (agent steps per second), :data:`WALL_TIME` (seconds, summed over resumes); each agent's
 own update metrics under ``train/<name>`` (its ``update`` returns ``{name: value}``; the log row
 holds their mean over the updates since the previous row).
@@ -62,6 +66,8 @@ TRAIN_PREFIX = "train/"
 TRAIN_RETURN = "train/return"
 TRAIN_RETURN_SMOOTHED = "train/return_smoothed"
 TRAIN_LENGTH = "train/length"
+TRAIN_SCORE = "train/score"
+TRAIN_ACHIEVEMENT_PREFIX = "train/achievement/"
 
 #: update metrics every backend names alike (an agent's ``update`` returns these bare names)
 REWARD_LOSS = "reward_loss"
@@ -96,6 +102,11 @@ def rate_key(source: int | str) -> str:
 def subtask_key(name: str) -> str:
     """``eval/<name>`` for a task metric's subtask (a goal, task or achievement)."""
     return f"eval/{name}"
+
+
+def train_achievement_key(name: str) -> str:
+    """``train/achievement/<name>``: whether a training episode unlocked achievement ``name`` (0/1)."""
+    return f"{TRAIN_ACHIEVEMENT_PREFIX}{name}"
 
 
 def eval_metrics_from_rates(rates: dict[str, float]) -> dict[str, float]:
