@@ -17,7 +17,9 @@ Sources (``path``):
   marked done) is an episode; raw rewards are ``("next", "reward_raw")`` (``("next", "reward")``
   where the run stored no raw copy, i.e. it did not smooth). An episode a resumed run cut (stored
   as truncated) counts too. Actions are as that run stored them: the wrapped env's, in [-1, 1] for
-  TD-MPC2 and MBPO on envs whose bounds differ (:mod:`.actions`).
+  TD-MPC2 and MBPO on envs whose bounds differ (:mod:`.actions`). A pixel run that recorded its
+  env's state (``env.record_state=true``, :mod:`.record_state`) gives its ``("next", "state")``
+  as ``"observation"``: the state observations a state agent (MBPO) reads.
 * **a file** ``*.pt`` (``torch.save``) holding a list of episodes, each a dict of tensors or numpy
   arrays, ``T`` steps:
 
@@ -55,6 +57,7 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from . import checkpoint, safe_load
 from .agent import IS_INIT
+from .record_state import STATE_KEY
 from .replay import EPISODE_KEY, RESET_ID_OFFSET, RESET_KEY, STEP_KEY, STREAM_KEY, TRAJ_KEY, stored_transitions
 from .replay_log import LIST_FILE, ReplayLog
 
@@ -93,17 +96,36 @@ class _StoredReplay:
         self.data = None
 
 
-def _from_run(run_dir: pathlib.Path, obs_keys) -> list[dict]:
+def stored_replay(run_dir) -> TensorDictBase:
+    """Every entry of the replay of ``run_dir``'s newest intact checkpoint (read only), in storage
+    order; ``ValueError`` if it has none."""
+    run_dir = pathlib.Path(run_dir)
     stored = _StoredReplay(run_dir)
     if checkpoint.load(run_dir, buffers={BUFFER: stored}) is None or stored.data is None:
         raise ValueError(f"demonstrations: {run_dir} holds no checkpoint with a stored replay")
-    data = stored.data
-    missing = [k for k in obs_keys if ("next", k) not in data.keys(True)]
+    return stored.data
+
+
+def observation_sources(keys, obs_keys, where) -> dict[str, str]:
+    """``{obs key: stored key}``: each of ``obs_keys`` from the entries' ``("next", ...)`` ``keys``,
+    ``"observation"`` from the recorded :data:`~.record_state.STATE_KEY` where only that is stored;
+    ``ValueError`` naming ``where``, the missing keys and ``env.record_state=true`` otherwise."""
+    keys = set(keys)
+    sources = {k: k if k in keys else STATE_KEY if k == "observation" and STATE_KEY in keys else None
+               for k in obs_keys}
+    missing = [k for k, v in sources.items() if v is None]
     if missing:
-        have = sorted(k for k in data["next"].keys() if k not in ("reward", "reward_raw", "done", "terminated",
-                                                                     "truncated", "reward_source"))
-        raise ValueError(f"demonstrations: the replay of {run_dir} has no observation {missing} (it stores {have}); "
-                         "use a run on the state variant of the env")
+        have = sorted(k for k in keys if k not in ("reward", "reward_raw", "done", "terminated", "truncated",
+                                                   "reward_source"))
+        raise ValueError(f"demonstrations: {where} has no observation {missing} (it stores {have}); use a run on "
+                         "the state variant of the env, or a pixel run that recorded its state "
+                         "(+env.record_state=true)")
+    return sources
+
+
+def _from_run(run_dir: pathlib.Path, obs_keys) -> list[dict]:
+    data = stored_replay(run_dir)
+    sources = observation_sources(data["next"].keys(), obs_keys, f"the replay of {run_dir}")
     order = torch.argsort(data.get(STREAM_KEY).reshape(-1) * (2**40) + data.get(STEP_KEY).reshape(-1))
     data = data[order]
     raw_key = ("next", "reward_raw") if ("next", "reward_raw") in data.keys(True) else ("next", "reward")
@@ -118,17 +140,34 @@ def _from_run(run_dir: pathlib.Path, obs_keys) -> list[dict]:
             end += 1
         if end >= n or reset[end] or not done[end] or stream[end] != stream[start] or step[end] != step[end - 1] + 1:
             continue  # incomplete: cut by the buffer's end or the replay's overwrite
-        episodes.append(episode_from_entries(data[start:end + 1], obs_keys, raw_key))
+        episodes.append(episode_from_entries(data[start:end + 1], obs_keys, raw_key, sources))
     return episodes
 
 
-def episode_from_entries(entries: TensorDictBase, obs_keys, raw_key=("next", "reward")) -> dict:
+def episode_from_entries(entries: TensorDictBase, obs_keys, raw_key=("next", "reward"),
+                         sources: dict | None = None) -> dict:
     """One complete episode in the replay layout, ``[T + 1]`` entries (its reset entry, then its
     ``T`` steps in order), as a dict of the file format (module docstring). ``raw_key`` holds the
-    raw rewards (``("next", "reward_raw")`` in a smoothing run's replay)."""
+    raw rewards (``("next", "reward_raw")`` in a smoothing run's replay); ``sources``: the stored
+    key of each of ``obs_keys`` (:func:`observation_sources`; default: the same key)."""
     steps = entries[1:]
-    ep = {k: torch.cat([entries[0].get(("next", k)).unsqueeze(0), steps.get(("next", k))]) for k in obs_keys}
+    src = {k: k for k in obs_keys} | dict(sources or {})
+    ep = {k: torch.cat([entries[0].get(("next", src[k])).unsqueeze(0), steps.get(("next", src[k]))])
+          for k in obs_keys}
     ep.update(action=steps.get("action"), reward=steps.get(raw_key).reshape(-1),
+              terminated=steps.get(("next", "terminated")).reshape(len(steps), -1).any(-1))
+    if ("next", "reward_source") in steps.keys(True):
+        ep["reward_source"] = steps.get(("next", "reward_source")).reshape(-1)
+    return ep
+
+
+def episode_from_steps(steps: TensorDictBase, obs_keys, sources: dict | None = None) -> dict:
+    """One episode of ``T`` steps in torchrl's layout (root observations and ``("next", ...)``,
+    e.g. :func:`.evaluate.run_episode`'s greedy episodes, raw rewards) as a dict of the file format;
+    ``sources`` as in :func:`episode_from_entries`."""
+    src = {k: k for k in obs_keys} | dict(sources or {})
+    ep = {k: torch.cat([steps[0].get(src[k]).unsqueeze(0), steps.get(("next", src[k]))]) for k in obs_keys}
+    ep.update(action=steps.get("action"), reward=steps.get(("next", "reward")).reshape(-1),
               terminated=steps.get(("next", "terminated")).reshape(len(steps), -1).any(-1))
     if ("next", "reward_source") in steps.keys(True):
         ep["reward_source"] = steps.get(("next", "reward_source")).reshape(-1)
@@ -192,7 +231,8 @@ def load(source: DemoSource, obs_keys) -> list[dict]:
     elif path.is_file():
         episodes = _from_file(path, list(obs_keys))
     else:
-        raise ValueError(f"demonstrations: {path} is neither a run directory nor a .pt file of episodes")
+        raise ValueError(f"demonstrations: {path} is neither a run directory nor a .pt file of episodes "
+                         "(benchmarks/export_demos.py writes one from a run)")
     if not episodes:
         raise ValueError(f"demonstrations: {path} holds no complete episode")
     returns = torch.tensor([float(ep["reward"].double().sum()) for ep in episodes])

@@ -183,7 +183,8 @@ class DreamerAgent(nn.Module):
 
 
 # ---------------------------------------------------------------------- the loop's agent protocol
-_NOT_OBS = {"reward_source", "is_init", "done", "terminated", "truncated"}
+_NOT_OBS = {"reward_source", "is_init", "done", "terminated", "truncated",
+            "state"}  # env.record_state: stored for the replay, never observed (common/record_state.py)
 def _not_settings() -> set[str]:
     """algo keys that are the harness's or the loop's, not DreamerV3 settings."""
     from dreamsmooth.backends.registry import SHARED_ALGO_KEYS

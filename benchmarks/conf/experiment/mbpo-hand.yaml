@@ -1,7 +1,11 @@
 # @package _global_
 # Paper Fig. 9c and 18: MBPO with and without DreamSmooth-Gaussian on Hand (state), min-max over 3 seeds;
-# demonstrations of trained DreamerV3 policies first (Table 3: 100 Hand / 68 RoboDesk episodes, 30000
-# pre-training steps; algo.demos must be given). Budget: 1000000 agent steps (our choice: the MBPO budget is not stated in the text).
+# demonstrations of a trained pixel DreamerV3 policy first, replayed from its states (Table 3: 100 Hand episodes,
+# 30000 pre-training steps; algo.num_demos / algo.pretrain_steps default to them). Budget: 1000000 agent steps (our choice: the MBPO budget is not stated in the text).
+# The pipeline: 1. the teacher, a pixel DreamerV3 run that records the env's state beside the pixels
+# (unseen by the agent); 2. its greedy episodes exported as states; 3. the MBPO sweep on them:
+#   python benchmarks/run.py +experiment=main-hand smooth=gaussian seed=0 +env.record_state=true hydra.run.dir=runs/teachers/dreamer-hand
+#   python benchmarks/export_demos.py run_dir=runs/teachers/dreamer-hand out=demos/hand.pt source=greedy episodes=100
 #   python benchmarks/run.py -m +experiment=mbpo-hand   (cluster: add hydra/launcher=submitit_slurm)
 #   python benchmarks/plot.py multirun/<date>   (the sweep dir Hydra prints)
 defaults:
@@ -12,7 +16,7 @@ defaults:
 
 algo:
   preset: paper
-  demos: ???                    # required: a DreamerV3 run dir (or .pt) whose episodes hold the state observations (Table 3)
+  demos: demos/hand.pt          # what step 2 writes (a .pt of episodes with state observations, or a run dir)
 smooth:
   boundary: reference           # the paper's smoothing: scipy mode="nearest" from the reset step's 0
 steps: 1000000

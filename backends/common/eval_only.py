@@ -1,0 +1,149 @@
+"""A trained run's agent outside training: built like the run built it, its newest intact
+checkpoint loaded read-only, then greedy episodes (``benchmarks/evaluate.py``,
+``benchmarks/export_demos.py source=greedy``).
+
+    trained = load_trained(run_dir)                  # run_dir/config.yaml + newest intact checkpoint
+    metrics = evaluate_trained(trained, episodes=10, out_dir=None)   # the training eval's eval/* names
+    episodes = greedy_episodes(trained, 5)           # [T] TensorDicts in the replay's layout
+
+Read-only: :func:`load_trained` reads ``config.yaml`` and the checkpoint's state (verified by
+:func:`.checkpoint.load`, loaded with ``torch.load(weights_only=True)``), never the replay, and
+writes nothing into the run dir; the reward curves and the video of an evaluation go to
+``out_dir`` (a temporary folder, removed, when none is given). It takes no run lock: a run that is
+training can be evaluated beside it (the newest generation that is intact when it is read).
+
+The env is the loop's evaluation env (:func:`.loop.make_env` of the run's ``env``, seed ``seed +
+10000``, wrapped by the agent's ``wrap_env``), the smoother the run's, and the checkpoint must be
+this run's (:func:`.run_identity.check_resume`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import shutil
+import tempfile
+
+import torch
+from tensordict import TensorDictBase
+
+from dreamsmooth import RewardSmoother
+
+from . import checkpoint, metrics
+from .agent import LoopClock
+from .config import RunConfig
+from .evaluate import evaluate, run_episode
+from .run_identity import check_resume
+from .runtime import setup as setup_runtime
+
+#: the eval env's seed offset (the loop's)
+EVAL_SEED_OFFSET = 10_000
+
+
+@dataclasses.dataclass
+class TrainedRun:
+    """A run's agent with its checkpoint's weights, its eval env and its smoother."""
+
+    run_dir: pathlib.Path
+    run: RunConfig
+    env: object
+    agent: object
+    smoother: RewardSmoother
+    counters: dict  # the checkpoint's agent_steps, updates, episodes
+
+    @property
+    def step(self) -> int:
+        return int(self.counters.get("agent_steps", 0))
+
+    def close(self) -> None:
+        try:
+            self.env.close()
+        except Exception:  # noqa: BLE001 - closing must not hide an error
+            pass
+
+
+def run_config(run_dir) -> tuple[dict, RunConfig]:
+    """``(config, RunConfig)`` of ``run_dir/config.yaml`` (what benchmarks/run.py wrote);
+    ``FileNotFoundError`` naming the file when there is none."""
+    from omegaconf import OmegaConf
+
+    path = pathlib.Path(run_dir) / "config.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} is missing: {run_dir} is not a run dir of benchmarks/run.py "
+                                "(its config.yaml records how the run was built)")
+    cfg = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    if not isinstance(cfg, dict):
+        raise ValueError(f"{path}: expected a mapping, got {type(cfg).__name__}")
+    cfg.pop("hydra", None)
+    return cfg, RunConfig.from_config(cfg)
+
+
+def load_trained(run_dir, device: str | None = None) -> TrainedRun:
+    """The agent of ``run_dir`` with its newest intact checkpoint's weights (read-only).
+
+    ``device``: where the agent runs (default: the run's ``device`` setting). Raises
+    ``FileNotFoundError`` without ``config.yaml``, ``ValueError`` without a checkpoint, and the
+    checkpoint's own errors (:mod:`.checkpoint`) for a damaged or unsafe one."""
+    from dreamsmooth.backends import registry
+
+    from .loop import make_env
+
+    run_dir = pathlib.Path(run_dir)
+    _, run = run_config(run_dir)
+    if device is not None:
+        run = dataclasses.replace(run, device=str(device))
+    state = checkpoint.load(run_dir)
+    if state is None:
+        raise ValueError(f"{run_dir} holds no checkpoint (checkpoint/ is missing): nothing to evaluate")
+    check_resume(state, run, run_dir)
+    dev = setup_runtime(run)
+    env = make_env(run.env.name, run.env.make_options(), run.seed + EVAL_SEED_OFFSET)
+    name = str(run.algo.get("name"))
+    agent = registry.build_agent(name, run, env, dev)
+    agent.load_state_dict(state["agent"])
+    counters = dict(state.get("counters", {}))
+    if getattr(agent, "bind_clock", None) is not None:
+        clock = LoopClock(action_repeat=int(getattr(env, "action_repeat", 1) or 1))
+        clock.set(int(counters.get("agent_steps", 0)), int(counters.get("updates", 0)))
+        agent.bind_clock(clock)
+    env = getattr(agent, "wrap_env", lambda e: e)(env)
+    return TrainedRun(run_dir, run, env, agent, RewardSmoother(**run.smooth), counters)
+
+
+def evaluate_trained(trained: TrainedRun, episodes: int, out_dir=None, on_video=None,
+                     video: str = "true") -> dict[str, float]:
+    """``episodes`` greedy episodes of ``trained`` through :func:`.evaluate.evaluate`: the
+    ``eval/*`` metrics the run logs at its evaluations, plus the checkpoint's
+    :data:`~.metrics.AGENT_STEPS`, :data:`~.metrics.ENV_STEPS` and :data:`~.metrics.UPDATES`.
+    Reward curves go to ``out_dir/curves`` (a removed temporary folder when ``out_dir`` is None);
+    ``on_video(frames)`` receives the first episode's video (uint8 ``[T + 1, H, W, 3]``; ``video``:
+    ``true`` / ``auto`` as the run's ``video`` setting, :func:`.video.resolve`)."""
+    from .video import resolve as resolve_video
+
+    if int(episodes) < 1:
+        raise ValueError(f"episodes: must be an integer >= 1, got {episodes!r}")
+    video_keys = resolve_video(video, trained.env, trained.agent.spec.obs_keys) if on_video else []
+    tmp = None
+    if out_dir is None:
+        tmp = out_dir = tempfile.mkdtemp(prefix="dreamsmooth-eval-")
+    try:
+        out = evaluate(trained.env, trained.agent, trained.smoother, episodes=int(episodes),
+                       obs_keys=trained.agent.spec.obs_keys, run_dir=pathlib.Path(out_dir), step=trained.step,
+                       sparse_threshold=trained.run.sparse_threshold, video_keys=video_keys, on_video=on_video)
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    repeat = int(getattr(trained.env, "action_repeat", 1) or 1)
+    out.update({metrics.AGENT_STEPS: float(trained.step), metrics.ENV_STEPS: float(trained.step * repeat),
+                metrics.UPDATES: float(trained.counters.get("updates", 0))})
+    return out
+
+
+def greedy_episodes(trained: TrainedRun, episodes: int, max_steps: int = 100_000) -> list[TensorDictBase]:
+    """``episodes`` greedy episodes, each ``[T]`` in the replay's layout (:func:`.evaluate.run_episode`;
+    a recorded state as ``state`` / ``("next", "state")``)."""
+    if int(episodes) < 1:
+        raise ValueError(f"episodes: must be an integer >= 1, got {episodes!r}")
+    with torch.no_grad():
+        return [run_episode(trained.env, trained.agent, trained.agent.spec.obs_keys, max_steps)
+                for _ in range(int(episodes))]
