@@ -13,7 +13,8 @@ for the first time this episode at that step, 0 otherwise (should two unlock on
 the same step, the first in that order is reported); ("next", "achievements")
 bool [22], the achievements unlocked so far this episode (its value at the last
 step is the episode's unlock record for the Crafter score, the geometric mean
-over achievements of the success rates); ("next", "health") int.
+over achievements of the success rates: crafter's ``info["achievements"]`` counts
+>= 1, as crafter's own analysis reads them); ("next", "health") int.
 
 Determinism: crafter 1.8.3 keeps each chunk's creatures in a ``set`` of objects hashed by
 identity, and its spawn/despawn step draws from the world's seeded RNG in that set's iteration
@@ -177,7 +178,9 @@ def reward_sources(name: str | None = None) -> list[str]:
 
 def task_metrics(name: str | None = None):
     """``eval/score``: the Crafter score in percent over the evaluation's episodes;
-    ``eval/<achievement>``: each achievement's success rate in percent."""
+    ``eval/<achievement>``: each achievement's success rate in percent. Its ``running()``
+    (:class:`~.scoring.CrafterScore`) gives the benchmark's own score, over every training episode:
+    ``train/score`` and ``train/achievement/<name>`` (0/1 per episode)."""
     from .scoring import CrafterMetrics
 
     return CrafterMetrics(ACHIEVEMENTS)
