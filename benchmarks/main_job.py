@@ -40,6 +40,8 @@ import subprocess
 import sys
 import time
 
+import numpy as np
+
 HERE = pathlib.Path(__file__).resolve().parent
 if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
@@ -117,18 +119,51 @@ def _header(command, seconds) -> list[str]:
     return lines
 
 
+def episodes_source(command: list[str]) -> str:
+    """Where the study sweep ``command`` takes its episodes from, in words."""
+    given = {c.split("=", 1)[0]: c.split("=", 1)[1] for c in command if "=" in c}
+    data, cache = given.get("data", "random"), given.get("data_cache", "null")
+    if data not in ("random", "scripted"):
+        return f"the episodes come from the replay of {data}"
+    if cache in ("null", "None", ""):
+        return "each run collects its episodes (data_cache=null)"
+    return (f"the episodes are collected once into {cache} (one run collects them, the others wait for it "
+            "and read them; a later main job reads them)")
+
+
+def time_breakdown(run_dirs) -> list[str]:
+    """Markdown lines: where the study runs' time went (their ``summary.json``): collecting the
+    episodes (the run that collected them; the others read them from the cache, waiting for it
+    first if they started during the collection), then training and measuring, per run."""
+    summaries = [json.loads((pathlib.Path(d) / "summary.json").read_text()) for d in run_dirs]
+    summaries = [s for s in summaries if "episodes_from" in s]  # runs of older versions record neither
+    if not summaries:
+        return []
+    collected = [s["seconds"]["data"] for s in summaries if s["episodes_from"] == "collected"]
+    fit = sorted(s["seconds"]["total"] - s["seconds"]["data"] for s in summaries)
+    waited = max(s["seconds"].get("waiting_for_data", 0.0) for s in summaries)
+    lines = [(f"Collecting the episodes: {sum(collected) / 60:.1f} min in {len(collected)} run(s) "
+              f"of {len(summaries)}, the others read them from the cache"
+              + (f" (waiting up to {waited / 60:.1f} min for the collection)." if waited > 0 else ".")
+              if collected else f"Episodes: read from the cache by all {len(summaries)} runs."),
+             f"Training and measuring: {fit[0]:.0f}-{fit[-1]:.0f} s per run (median {np.median(fit):.0f} s).", ""]
+    return lines
+
+
 def study_report(out: pathlib.Path, seconds: float | None, command: list[str] | None) -> pathlib.Path:
     """``reward_prediction.summarize`` into ``out`` (its table and plots), with the per-seed
     comparison of the rate over all sources at the run's last update count first."""
     import reward_prediction
 
     summary = reward_prediction.summarize(out)
-    rows = reward_prediction.rows_by_run(reward_prediction.find_run_dirs(out))
+    run_dirs = reward_prediction.find_run_dirs(out)
+    rows = reward_prediction.rows_by_run(run_dirs)
     finals = {(int(r["seed"]), str(r["smooth"])): float(r["rate"]) for r in rows if r["source"] == "all"}
     if not finals:
         raise SystemExit(f"main_job: no study runs under {out}")
     updates = sorted({int(r["updates"]) for r in rows})
     lines = ["# Main job: the reward model with reward smoothing off and on", "", *_header(command, seconds),
+             *time_breakdown(run_dirs),
              f"Held-out sparse-reward events predicted at their step (prediction > 0.5 x training target), "
              f"all sources, after {', '.join(map(str, updates))} updates:", "",
              *per_seed_table(finals, "prediction rate"),
@@ -188,6 +223,9 @@ def main(argv=None) -> int:
     seconds, command = None, None
     if not args.report_only:
         command = sweep_command(out, args.overrides, args.jobs, learning=args.learning)
+        if not args.learning:
+            print(f"main_job: the reward-model sweep into {out}, {args.jobs} run(s) at a time; "
+                  + episodes_source(command), flush=True)
         t0 = time.perf_counter()
         subprocess.run(command, check=True)
         seconds = time.perf_counter() - t0

@@ -179,11 +179,63 @@ def split_episodes(entries) -> list:
     return out
 
 
+def _clock_time(seconds: float) -> str:
+    seconds = max(0, int(round(seconds)))
+    h, rest = divmod(seconds, 3600)
+    return f"{h}:{rest // 60:02d}:{rest % 60:02d}" if h else f"{rest // 60}:{rest % 60:02d}"
+
+
+class ProgressLines:
+    """Plain progress lines of one phase, one whole line each (the lines of parallel jobs interleave
+    but never break): ``<label>: <done>/<total> <unit>, <rate> <short>/s (last <s> s), ETA <m:ss>``.
+
+    :meth:`update` prints when ``done`` has grown and ``every_s`` seconds have passed since the
+    last line, and always when ``done`` reaches ``total``. The rate is that of the last
+    ``window_s`` seconds, not the average since the start; when nothing finished in them (work
+    slower than the window) it reaches back to the last step before the latest growth of
+    ``done``. ``clock``: seconds (``time.monotonic``); ``out``: where the lines go (``print``)."""
+
+    def __init__(self, label: str, total: int, unit: str, short: str, every_s: float = 10.0,
+                 window_s: float = 10.0, clock=time.monotonic, out=None):
+        self.label, self.total, self.unit, self.short = label, int(total), unit, short
+        self.every_s, self.window_s, self.clock = float(every_s), float(window_s), clock
+        self.out = out or (lambda line: print(line, flush=True))
+        now = self.clock()
+        self.samples: list[tuple[float, int]] = [(now, 0)]  # (time, done), oldest first
+        self.last_line, self.last_done = now, 0
+
+    def rate(self, now: float, done: int) -> tuple[float, float]:
+        """``(units per second, seconds it is measured over)``, ending at ``(now, done)``."""
+        ref = self.samples[0]
+        for t, d in self.samples:
+            if t <= now - self.window_s:
+                ref = (t, d)
+        if ref[1] >= done:
+            ref = next(((t, d) for t, d in reversed(self.samples) if d < done), ref)
+        span = now - ref[0]
+        return ((done - ref[1]) / span if span > 0 else 0.0), span
+
+    def update(self, done: int) -> None:
+        now, done = self.clock(), int(done)
+        if done > self.last_done and (now - self.last_line >= self.every_s or done >= self.total):
+            rate, span = self.rate(now, done)
+            eta = _clock_time((self.total - done) / rate) if rate > 0 else "?"
+            self.out(f"{self.label}: {done}/{self.total} {self.unit}, {rate:.3g} {self.short}/s "
+                     f"(last {span:.0f} s), ETA {eta}")
+            self.last_line, self.last_done = now, done
+        self.samples.append((now, done))
+        # the oldest sample is no reference any more once a later one is older than the window and
+        # below the latest count
+        while len(self.samples) > 2 and self.samples[1][0] <= now - self.window_s and self.samples[1][1] < done:
+            del self.samples[0]
+
+
 def collected_episodes(env, agent, obs_keys, smoother, n: int, policy=None, chunk: int = 200,
-                       max_steps: int = 10_000_000) -> list:
+                       max_steps: int = 10_000_000, progress=None) -> list:
     """``n`` complete episodes on ``env`` through the loop's stepper, in the replay layout: uniform
     random actions (``policy=None``, the stepper's ``random_policy`` path) or the actions of
-    ``policy`` (an object with the agents' ``act`` / ``initial_state``, e.g. a scripted controller)."""
+    ``policy`` (an object with the agents' ``act`` / ``initial_state``, e.g. a scripted controller).
+    ``progress``: called with the count of finished episodes after each ``chunk`` steps."""
     import torch
 
     from dreamsmooth.backends.common.collect import EnvStepper
@@ -200,6 +252,8 @@ def collected_episodes(env, agent, obs_keys, smoother, n: int, policy=None, chun
         entries.extend(chunks)
         finished += len(done)
         steps += chunk
+        if progress is not None:
+            progress(min(finished, n))
     return split_episodes(torch.cat(entries))[:n]
 
 
@@ -217,36 +271,184 @@ def behaviour_policy(cfg):
     return scripted_policy(str(cfg.env.name), **options)
 
 
-def cached_episodes(cache_dir, env, agent, obs_keys, smoother, cfg) -> list:
-    """:func:`collected_episodes` of ``data=random`` or ``data=scripted``, kept in ``cache_dir``
-    (``None``: no cache) as one file per data source (and ``script_noise``, the controller's
-    version), env name and options,
-    ``data_seed``, ``episodes``, observation keys and action spec, so that the runs of a sweep
-    collect the same episodes once. The episodes do not depend on the kernel (the stepper stores
-    raw rewards), the seed or the backend beyond its ``wrap_env`` (the action spec is in the key)."""
+def cache_entry(cache_dir, env, obs_keys, cfg, policy) -> pathlib.Path:
+    """The cache file of these episodes in ``cache_dir``: ``<env name>_<16 hex digits>.pt``, a hash of
+    the data source (and ``script_noise``, the controller's version), env name and options,
+    ``data_seed``, ``episodes``, observation keys and action spec."""
     import hashlib
 
-    import torch
-
-    from dreamsmooth.backends.common import safe_load
-
-    n, policy = int(cfg.episodes), behaviour_policy(cfg)
-    if cache_dir is None:
-        return collected_episodes(env, agent, obs_keys, smoother, n, policy)
-    ident = repr((str(cfg.env.name), sorted(dict(cfg.env.get("options") or {}).items()), int(cfg.data_seed), n,
-                  list(obs_keys), repr(env.full_action_spec[env.action_key])))
+    ident = repr((str(cfg.env.name), sorted(dict(cfg.env.get("options") or {}).items()), int(cfg.data_seed),
+                  int(cfg.episodes), list(obs_keys), repr(env.full_action_spec[env.action_key])))
     if policy is not None:  # random-data keys (and version-1 scripted ones) stay as they were
         version = int(getattr(policy, "version", 1))
         source = ("scripted", float(cfg.script_noise)) + (() if version == 1 else ("version", version))
         ident = repr((source, ident))
-    path = pathlib.Path(cache_dir) / f"{cfg.env.name}_{hashlib.sha256(ident.encode()).hexdigest()[:16]}.pt"
-    if path.exists():  # read without running code: the cache may come from elsewhere
-        return safe_load.load(path, what="study cache")
-    episodes = collected_episodes(env, agent, obs_keys, smoother, n, policy)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".tmp{id(episodes)}")
-    torch.save(episodes, tmp)
-    tmp.replace(path)  # atomic: parallel jobs of a sweep may write it at the same time
+    return pathlib.Path(cache_dir) / f"{cfg.env.name}_{hashlib.sha256(ident.encode()).hexdigest()[:16]}.pt"
+
+
+class DamagedCacheEntry(ValueError):
+    """A cache file that cannot be read as the episodes it should hold (truncated, corrupted, other content)."""
+
+
+def load_cache_entry(path, n: int) -> list:
+    """The ``n`` episodes of the cache file ``path``, read with ``torch.load(weights_only=True)``
+    (:mod:`~dreamsmooth.backends.common.safe_load`: a file holding other types is refused with its
+    ``UnsafeFileError``, nothing in it runs). Raises :class:`DamagedCacheEntry` when the file cannot
+    be read or holds anything but a list of ``n`` TensorDicts."""
+    from tensordict import TensorDictBase
+
+    from dreamsmooth.backends.common import safe_load
+
+    try:
+        episodes = safe_load.load(path, what="study cache")
+    except safe_load.UnsafeFileError:
+        raise
+    except Exception as e:  # noqa: BLE001 - torch's errors for a truncated or corrupted file vary
+        raise DamagedCacheEntry(f"unreadable ({type(e).__name__}: {str(e).splitlines()[0][:200]})") from None
+    if not isinstance(episodes, list) or len(episodes) != n or not all(isinstance(e, TensorDictBase) for e in episodes):
+        what = f"a list of {len(episodes)}" if isinstance(episodes, list) else f"a {type(episodes).__name__}"
+        raise DamagedCacheEntry(f"holds {what}, not a list of episodes={n} TensorDicts")
+    return episodes
+
+
+class CacheLock:
+    """An exclusive ``fcntl.flock`` on ``<entry>.lock`` beside a cache entry: one process collects
+    the entry, the others wait (one line: ``waiting for <entry> being collected by pid N``) and
+    then read it. The holder writes its pid into the lock file and removes the file on release;
+    the kernel releases the lock when the holder dies (SIGKILL, a crash), so a killed collector
+    never blocks the next one. ``poll_s``: seconds between tries while waiting."""
+
+    def __init__(self, entry, log=None, poll_s: float = 0.5):
+        self.entry = pathlib.Path(entry)
+        self.path = self.entry.with_name(self.entry.name + ".lock")
+        self.log = log or (lambda line: print(line, flush=True))
+        self.poll_s = float(poll_s)
+        self._fd: int | None = None
+        self.waited_for: list[str] = []  # the holders waited for, by pid
+
+    def holder(self) -> str:
+        try:
+            return self.path.read_text().strip() or "?"
+        except OSError:
+            return "?"
+
+    def acquire(self) -> "CacheLock":
+        import fcntl
+        import os
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                pid = self.holder()
+                if pid != "?" and pid not in self.waited_for:
+                    self.waited_for.append(pid)
+                    self.log(f"waiting for {self.entry} being collected by pid {pid}")
+                time.sleep(self.poll_s)
+                continue
+            except BaseException:
+                os.close(fd)
+                raise
+            try:  # a holder removes the file on release: a lock on the removed file guards nothing
+                same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        import os
+
+        if self._fd is None:
+            return
+        try:
+            self.path.unlink()  # while still held: a waiter then retries on a new file
+        except FileNotFoundError:
+            pass
+        os.close(self._fd)
+        self._fd = None
+
+    def __enter__(self) -> "CacheLock":
+        return self.acquire()
+
+    def __exit__(self, *exc) -> bool:
+        self.release()
+        return False
+
+
+def _data_label(cfg) -> str:
+    return f"{cfg.env.name} (data={cfg.data}, data_seed={cfg.data_seed})"
+
+
+def cached_episodes(cache_dir, env, agent, obs_keys, smoother, cfg, log=None, info: dict | None = None) -> list:
+    """:func:`collected_episodes` of ``data=random`` or ``data=scripted``, kept in ``cache_dir``
+    (``None``: no cache) as one file per data source, env, ``data_seed`` and ``episodes``
+    (:func:`cache_entry`), so that the runs of a sweep collect the same episodes once. The episodes
+    do not depend on the kernel (the stepper stores raw rewards), the seed or the backend beyond its
+    ``wrap_env`` (the action spec is in the key).
+
+    One process collects an entry at a time (:class:`CacheLock`); one that finds it being collected
+    waits and then reads it. An entry that cannot be read (:class:`DamagedCacheEntry`) is collected
+    again, with a line saying so; one holding other types is refused (``UnsafeFileError``). The
+    file is written atomically (a temporary file renamed), so a reader never sees half of it.
+    ``log``: where the lines go (``print``); collection prints its progress
+    (:class:`ProgressLines`). ``info``: a dict, given ``"episodes"``: ``"collected"`` or ``"read"``
+    (from the cache) and ``"waited_s"``: the seconds spent waiting for another process's collection."""
+    import torch
+
+    log = log or (lambda line: print(line, flush=True))
+    info = {} if info is None else info
+    info.update(episodes="read", waited_s=0.0)
+    n, policy = int(cfg.episodes), behaviour_policy(cfg)
+
+    def collect(where: str):
+        info["episodes"] = "collected"
+        log(f"collecting {_data_label(cfg)}: {n} episodes{where}")
+        lines = ProgressLines(f"collecting {cfg.env.name}", n, "episodes", "ep", out=log)
+        return collected_episodes(env, agent, obs_keys, smoother, n, policy, progress=lines.update)
+
+    if cache_dir is None:
+        return collect("")
+    path = cache_entry(cache_dir, env, obs_keys, cfg, policy)
+
+    damaged = []  # the (inode, size, mtime) of an entry found damaged: said once
+
+    def read():  # None: not there, or damaged (said so) -> collect it
+        try:
+            stat = path.stat()
+        except FileNotFoundError:
+            return None
+        try:
+            return load_cache_entry(path, n)
+        except DamagedCacheEntry as e:
+            if (stat.st_ino, stat.st_size, stat.st_mtime_ns) not in damaged:
+                damaged.append((stat.st_ino, stat.st_size, stat.st_mtime_ns))
+                log(f"cache entry {path} is damaged: {e}; collecting it again")
+            return None
+
+    episodes = read()  # a complete entry needs no lock: it only ever appears by a rename
+    if episodes is not None:
+        return episodes
+    t0 = time.perf_counter()
+    with CacheLock(path, log) as lock:
+        info["waited_s"] = time.perf_counter() - t0 if lock.waited_for else 0.0
+        episodes = read()  # written by another process meanwhile?
+        if episodes is not None:
+            by = f" (collected by pid {lock.waited_for[-1]})" if lock.waited_for else ""
+            log(f"loaded {len(episodes)} episodes from {path}{by}")
+            return episodes
+        episodes = collect(f" into {path}")
+        tmp = path.with_name(path.name + ".tmp")
+        torch.save(episodes, tmp)
+        tmp.replace(path)  # atomic: a reader sees the whole file or none
     return episodes
 
 
@@ -479,8 +681,9 @@ def study(cfg, run_dir) -> list[dict]:
     env = getattr(agent, "wrap_env", lambda e: e)(env)
     spec = agent.spec
     seed_everything(int(cfg.data_seed))  # random actions: the same episodes for every seed
+    got = {"episodes": "read"}
     if data in ("random", "scripted"):
-        episodes = cached_episodes(cfg.get("data_cache"), env, agent, spec.obs_keys, smoother, cfg)
+        episodes = cached_episodes(cfg.get("data_cache"), env, agent, spec.obs_keys, smoother, cfg, info=got)
     else:
         episodes = run_episodes(data, int(cfg.episodes))
     if data != "random":  # actions not drawn from this env's own spec
@@ -519,16 +722,19 @@ def study(cfg, run_dir) -> list[dict]:
         return held, [{**ident, **r, "data": data, "updates": n_updates} for r in rows]
 
     logs, curve = [], []
+    job = f"{ident['algo']} {name} smooth={ident['smooth']} seed={seed}"
+    fitting = ProgressLines(f"fitting {job}", int(cfg.updates), "updates", "upd", every_s=30.0, window_s=30.0)
     t1 = time.perf_counter()
     for i in range(int(cfg.updates)):  # the loop's update (TD-MPC: prioritized windows, priorities written back)
         clock.set(0, i)
         logs.append(replay_update(rb, spec, guard, agent, device, i))
+        fitting.update(i + 1)
         if i + 1 in measure_at:
             with _rng_kept():  # the training run continues as if nothing had been measured
                 held_i, rows_i = measure(i + 1)
             curve += rows_i
             save_heldout(run_dir / f"heldout_rewards_updates{i + 1}.npz", held_i)
-            print(f"after {i + 1} updates ({time.perf_counter() - t1:.0f} s): "
+            print(f"{job} after {i + 1} updates ({time.perf_counter() - t1:.0f} s): "
                   + ", ".join(f"{r['source']} rate {_fmt(r['rate'])}" for r in rows_i), flush=True)
     t_train = time.perf_counter() - t1
 
@@ -546,7 +752,9 @@ def study(cfg, run_dir) -> list[dict]:
         "heldout_steps": int(sum(len(h["raw"]) for h in held)),
         "heldout_raw_return_mean": float(np.mean([h["raw"].sum() for h in held])),
         "train_reward_loss": loss,
-        "seconds": {"data": t_data, "updates": t_train, "total": time.perf_counter() - t0},
+        "episodes_from": got["episodes"],  # "collected" here, or "read" (from the cache or a run's replay)
+        "seconds": {"data": t_data, "waiting_for_data": got.get("waited_s", 0.0), "updates": t_train,
+                    "total": time.perf_counter() - t0},
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (run_dir / "results.md").write_text(run_results_md(rows, summary, cfg))
@@ -748,15 +956,15 @@ def plot_rates(rows: list[dict], out_dir) -> list[pathlib.Path]:
         ax.set_ylabel("prediction rate (held-out)")
         ax.set_title(f"{env}, {algo}, {updates} updates", fontsize="small")
         ax.grid(alpha=0.3, axis="y")
-        ax.legend(fontsize="x-small")
-    fig.suptitle("Sparse rewards predicted at the event step (predicted > 0.5 x target); bars: median, points: seeds",
+        ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)  # beside the bars
+    fig.suptitle("Sparse rewards predicted at the event step (predicted > 0.5 x target);\nbars: median, points: seeds",
                  fontsize="small")
     # Leave the top 0.45 inch to the suptitle: tight_layout alone lets it overlap the first row's titles.
     fig.tight_layout(rect=(0, 0, 1, 1 - 0.45 / fig.get_figheight()))
     out_dir.mkdir(parents=True, exist_ok=True)
     files = [out_dir / "reward_prediction_rates.png", out_dir / "reward_prediction_rates.pdf"]
     for f in files:
-        fig.savefig(f, dpi=120)
+        fig.savefig(f, dpi=120, bbox_inches="tight")  # the title and the legend beside the panels stay in
     plt.close(fig)
     return files
 

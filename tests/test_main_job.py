@@ -64,14 +64,21 @@ def test_final_return_before_first_evaluation_is_none():
     assert main_job.final_return(run) is None
 
 
-def test_study_main_job_end_to_end(tmp_path, capsys):
+def test_study_main_job_end_to_end(tmp_path, capfd):
     """The default main job, shrunk: a real reward_prediction.py sweep (joblib, 2 kernels x 2 seeds) on
-    the spike env, then the report. The per-seed rates must be the study's own rows (its rates.csv)."""
+    the spike env, then the report. The per-seed rates must be the study's own rows (its rates.csv);
+    the episodes are collected once for the four runs."""
     out = tmp_path / "mj"
     assert main_job.main(["--out", str(out), "--jobs", "2", "algo=mbpo", "env=spike", "data=random", "episodes=12",
                           "heldout=4", "updates=20", "measure_at=[10]", "seed=0,1",
                           f"data_cache={tmp_path / 'cache'}"]) == 0
+    printed = capfd.readouterr().out  # the sweep's processes print to the same stdout
+    assert printed.count("collecting spike (data=random, data_seed=0): 12 episodes into") == 1, printed
+    assert f"the episodes are collected once into {tmp_path / 'cache'}" in printed
+    summaries = [json.loads(p.read_text()) for p in out.glob("*/summary.json")]
+    assert sorted(s["episodes_from"] for s in summaries) == ["collected", "read", "read", "read"]
     text = (out / "results.md").read_text()
+    assert "Collecting the episodes: " in text and " in 1 run(s) of 4, the others read them from the cache" in text
     assert text.startswith("# Main job: the reward model with reward smoothing off and on")
     assert "after 20 updates" in text and "## Rate against updates" in text
     rates = pd.read_csv(out / "rates.csv")

@@ -478,3 +478,178 @@ def test_event_ratio_is_the_median_over_event_steps_of_predicted_over_target(tmp
     assert event_ratio.run_sources(tmp_path / "heldout_rewards.npz") == [1, 2]
     np.savez(tmp_path / "none.npz", target_0=np.zeros(3), predicted_0=np.ones(3), source_0=np.zeros(3, int))
     assert math.isnan(event_ratio.run_ratio(tmp_path / "none.npz"))
+
+
+# ------------------------------------------------------------------------------ collection: progress, cache
+
+class _Clock:
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+
+def test_progress_lines_give_the_rate_of_the_last_window_and_its_eta():
+    """10 episodes: 4 in the first 40 s (0.1 ep/s), then one every 2 s. The line at 50 s has the
+    rate of its last 10 s (4 episodes since 40 s: 0.4 ep/s, 2 left: 5 s), not the average since the
+    start (8 in 50 s: 12.5 s left)."""
+    clock, lines = _Clock(), []
+    p = rp.ProgressLines("collecting spike", 10, "episodes", "ep", every_s=10, window_s=10, clock=clock,
+                         out=lines.append)
+    for t, done in [(10, 1), (20, 2), (30, 3), (40, 4), (42, 5), (44, 6), (46, 7), (48, 8), (50, 8)]:
+        clock.now = t
+        p.update(done)
+    assert lines == [f"collecting spike: {d}/10 episodes, 0.1 ep/s (last 10 s), ETA {eta}"
+                     for d, eta in [(1, "1:30"), (2, "1:20"), (3, "1:10"), (4, "1:00")]] + [
+        "collecting spike: 8/10 episodes, 0.4 ep/s (last 10 s), ETA 0:05"]
+    clock.now = 52
+    p.update(9)  # 2 s after the last line: none
+    assert len(lines) == 5
+    clock.now = 53
+    p.update(10)  # the total: always a line; from the last sample at or before 43 s (5 at 42 s): 5 in 11 s
+    assert lines[5] == "collecting spike: 10/10 episodes, 0.455 ep/s (last 11 s), ETA 0:00"
+
+
+def test_progress_lines_reach_back_to_the_growth_when_the_window_has_none():
+    """Episodes slower than the window, and no sample in between: at 46 s nothing finished in the
+    last 10 s (the second episode ended by 35 s), so the rate reaches back to the sample before
+    that growth (1 episode in the 16 s since 30 s), never a rate of 0 with an ETA of '?'."""
+    clock, lines = _Clock(), []
+    p = rp.ProgressLines("collecting robodesk", 4, "episodes", "ep", every_s=10, window_s=10, clock=clock,
+                         out=lines.append)
+    for t, done in [(5, 0), (10, 0), (15, 0), (20, 0), (25, 0), (30, 1), (35, 2), (46, 2)]:
+        clock.now = t
+        p.update(done)
+    assert lines == ["collecting robodesk: 1/4 episodes, 0.1 ep/s (last 10 s), ETA 0:30",
+                     "collecting robodesk: 2/4 episodes, 0.0625 ep/s (last 16 s), ETA 0:32"]
+
+
+def _spike_entry(cache_dir, *overrides):
+    """The cache file of the spike study config ``overrides`` (as the study computes it)."""
+    from dreamsmooth.backends import registry
+    from dreamsmooth.backends.common.loop import make_env
+
+    cfg = make_cfg(*overrides)
+    env = make_env("spike", dict(cfg.env.options), int(cfg.data_seed))
+    agent = registry.build_agent("mbpo", cfg, env, torch.device("cpu"))
+    env = getattr(agent, "wrap_env", lambda e: e)(env)
+    return cfg, rp.cache_entry(cache_dir, env, agent.spec.obs_keys, cfg, rp.behaviour_policy(cfg))
+
+
+def _lines_until(proc, want: str, timeout: float, seen: list[str]) -> None:
+    """Read ``proc``'s stdout lines into ``seen`` until one contains ``want`` (or fail after ``timeout``)."""
+    import threading
+
+    done = threading.Event()
+
+    def read():
+        for line in proc.stdout:
+            seen.append(line.rstrip("\n"))
+            if want in line:
+                done.set()
+                return
+        done.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    assert done.wait(timeout) and any(want in s for s in seen), f"no {want!r} in:\n" + "\n".join(seen)
+
+
+def test_two_processes_asking_for_one_cache_entry_collect_it_once(tmp_path):
+    """Two study processes start while the entry's lock is held (here by the test): both say they
+    wait for its holder; once it is released, one collects the entry and the other reads it (one
+    'collecting' line in all), and both train on the same episodes."""
+    import os
+    import subprocess
+    import sys
+
+    base = ["algo=mbpo", "env=spike", "+env.options.length=30", "episodes=6", "heldout=2", "updates=3", "plot=false",
+            f"data_cache={tmp_path / 'cache'}", *SMALL_MBPO]
+    _, entry = _spike_entry(tmp_path / "cache", *base)
+    lock = rp.CacheLock(entry).acquire()
+    procs, outs = [], []
+    try:
+        for i in range(2):
+            procs.append(subprocess.Popen(
+                [sys.executable, str(BENCH / "reward_prediction.py"), *base, f"seed={i}",
+                 f"hydra.run.dir={tmp_path / f'run{i}'}"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                text=True, env={**os.environ, "OMP_NUM_THREADS": "1"}))
+            outs.append([])
+        for proc, seen in zip(procs, outs):
+            _lines_until(proc, f"waiting for {entry} being collected by pid {os.getpid()}", 240, seen)
+        assert not entry.exists()
+    finally:
+        lock.release()
+    for proc, seen in zip(procs, outs):
+        rest, _ = proc.communicate(timeout=240)
+        seen += rest.splitlines()
+        assert proc.returncode == 0, "\n".join(seen)
+    collected = [i for i, seen in enumerate(outs) if any(s.startswith("collecting spike (data=random") for s in seen)]
+    assert len(collected) == 1, outs
+    other = outs[1 - collected[0]]
+    assert any(s.startswith(f"loaded 6 episodes from {entry}") for s in other), other
+    first, second = (np.load(tmp_path / f"run{i}" / "heldout_rewards.npz") for i in range(2))
+    assert all(np.array_equal(first[f"raw_{j}"], second[f"raw_{j}"]) for j in range(2))
+    assert [p.name for p in (tmp_path / "cache").iterdir()] == [entry.name]  # no lock or temporary file left
+
+
+def test_a_killed_collectors_lock_does_not_block_the_next(tmp_path):
+    """A collector killed (SIGKILL) in the middle of its collection leaves its lock file behind; the
+    kernel released the lock with the process, so the next process takes it at once, and no entry
+    (nor half of one) was written."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import threading
+
+    base = ["algo=mbpo", "env=spike", "+env.options.length=30", "episodes=100000", "heldout=2", "updates=1",
+            "plot=false", f"data_cache={tmp_path / 'cache'}", *SMALL_MBPO]
+    _, entry = _spike_entry(tmp_path / "cache", *base)
+    proc = subprocess.Popen([sys.executable, str(BENCH / "reward_prediction.py"), *base,
+                             f"hydra.run.dir={tmp_path / 'run'}"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    seen: list[str] = []
+    try:
+        _lines_until(proc, f"collecting spike (data=random, data_seed=0): 100000 episodes into {entry}", 240, seen)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(60)
+    lock_file = entry.with_name(entry.name + ".lock")
+    assert lock_file.read_text().strip() == str(proc.pid)  # the dead collector's
+    said, got = [], threading.Event()
+    lock = rp.CacheLock(entry, log=said.append, poll_s=0.05)
+    threading.Thread(target=lambda: (lock.acquire(), got.set()), daemon=True).start()
+    assert got.wait(10), said
+    assert said == [] and lock_file.read_text().strip() == str(os.getpid())
+    lock.release()
+    assert not entry.exists() and not lock_file.exists()
+
+
+def test_a_damaged_cache_entry_is_collected_again_with_a_message(tmp_path, capsys):
+    """A truncated entry, or one holding something else than the episodes, is said to be damaged and
+    collected again (the run then measures what it measured on the intact entry); one holding
+    other types is refused (tests/test_safe_loading.py)."""
+    base = ["algo=mbpo", "env=spike", "+env.options.length=20", "episodes=4", "heldout=1", "updates=2", "plot=false",
+            f"data_cache={tmp_path / 'cache'}", *SMALL_MBPO]
+    want = rp.study(make_cfg(*base), tmp_path / "intact")
+    (entry,) = (tmp_path / "cache").iterdir()
+    assert "collecting spike (data=random, data_seed=0): 4 episodes into" in capsys.readouterr().out
+    episodes = torch.load(entry, weights_only=False)
+    data = entry.read_bytes()
+    damages = {"truncated": lambda: entry.write_bytes(data[: len(data) // 2]),
+               "a dict": lambda: torch.save({"episodes": torch.zeros(3)}, entry),
+               "3 episodes": lambda: torch.save(episodes[:3], entry)}
+    for what, damage in damages.items():
+        damage()
+        got = rp.study(make_cfg(*base), tmp_path / what)
+        out = capsys.readouterr().out
+        assert f"cache entry {entry} is damaged: " in out and "; collecting it again" in out, (what, out)
+        assert {"truncated": "unreadable (", "a dict": "holds a dict, not a list of episodes=4 TensorDicts",
+                "3 episodes": "holds a list of 3, not a list of episodes=4 TensorDicts"}[what] in out, out
+        assert out.count("collecting spike (data=random") == 1
+        assert got == want, what
+        assert len(rp.load_cache_entry(entry, 4)) == 4  # the entry is whole again
+    rp.study(make_cfg(*base), tmp_path / "again")
+    out = capsys.readouterr().out
+    assert "damaged" not in out and "collecting" not in out  # read, not collected
