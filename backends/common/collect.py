@@ -1,5 +1,9 @@
 """Collection: ``len(envs)`` envs stepped in lockstep, one batched ``agent.act`` per step.
 
+``envs``: an env pool of :mod:`.env_pool` (in this process, or in worker processes: the stored
+steps are the same), or a list of envs (an :class:`~.env_pool.InProcessEnvs`). Each lockstep
+step resets the envs whose episode ended (only those), then steps all envs at once.
+
 A plain ``env.step`` loop rather than torchrl's ``Collector``: the agents are recurrent (DreamerV3's
 RSSM state, TD-MPC's warm-started MPPI mean) and their state lives here, per env, between chunks;
 and the loop's counters must be exact for resuming. Random actions (one draw per env and step, as
@@ -28,6 +32,7 @@ from torchrl.envs.utils import step_mdp
 from dreamsmooth import RewardSmoother
 
 from .agent import IS_INIT, LoopClock
+from .env_pool import InProcessEnvs
 from .replay import EPISODE_KEY, RESET_ID_OFFSET, RESET_KEY, STEP_KEY, STREAM_KEY, TRAJ_KEY
 
 #: ``("next", k)`` entries stored for every step besides the observations.
@@ -56,7 +61,8 @@ class EnvStepper:
     """
 
     def __init__(self, envs, agent, obs_keys, smoother: RewardSmoother, clock: LoopClock | None = None):
-        self.envs, self.agent, self.obs_keys, self.smoother = list(envs), agent, list(obs_keys), smoother
+        self.envs = envs if hasattr(envs, "spec_env") else InProcessEnvs(envs)
+        self.agent, self.obs_keys, self.smoother = agent, list(obs_keys), smoother
         self.clock = clock
         n = len(self.envs)
         self.tds: list[TensorDictBase | None] = [None] * n
@@ -86,10 +92,10 @@ class EnvStepper:
         entry.set(EPISODE_KEY, torch.tensor(self.traj[i], dtype=torch.long))
         self.stream_steps[i] += 1
 
-    def _reset(self, i: int) -> TensorDictBase:
-        """Reset env ``i``; returns its reset entry."""
-        env = self.envs[i]
-        td = self.tds[i] = env.reset()
+    def _reset(self, i: int, td: TensorDictBase) -> TensorDictBase:
+        """Env ``i`` was reset to ``td``; returns its reset entry."""
+        env = self.envs.spec_env
+        self.tds[i] = td
         self.is_init[i] = True
         self.ep_rewards[i] = []
         self.traj[i] = self.next_traj
@@ -110,24 +116,24 @@ class EnvStepper:
 
     @torch.no_grad()
     def collect(self, n: int, random_policy: bool) -> tuple[list[TensorDictBase], list[dict]]:
-        entries: list[list[TensorDictBase]] = [[] for _ in self.envs]
+        entries: list[list[TensorDictBase]] = [[] for _ in range(len(self.envs))]
         finished = []
         for _ in range(n):
-            for i in range(len(self.envs)):
-                if self.tds[i] is None:
-                    entries[i].append(self._reset(i))
+            ended = [i for i in range(len(self.envs)) if self.tds[i] is None]
+            if ended:
+                for i, td in zip(ended, self.envs.reset(ended)):
+                    entries[i].append(self._reset(i, td))
             if random_policy:
-                actions = [env.rand_action(td).get("action") for env, td in zip(self.envs, self.tds)]
+                actions = [self.envs.rand_action(i, td) for i, td in enumerate(self.tds)]
             else:
                 obs = observation_batch(self.tds, self.obs_keys, self.is_init, self.agent.device)
                 action, self.state = self.agent.act(obs, self.state, explore=True)
                 actions = list(action.to("cpu").unbind(0))
-            for i, env in enumerate(self.envs):
-                td = self.tds[i]
+            for i, td in enumerate(self.tds):
                 td.set("action", actions[i])
                 td.set(IS_INIT, self.is_init[i].reshape(1).clone())
                 td.set(RESET_KEY, _flag(False))
-                td = env.step(td)
+            for i, td in enumerate(self.envs.step(self.tds)):
                 entry = td.select(*self.keep, strict=False).clone()
                 self._ids(i, entry, self.traj[i])
                 entries[i].append(entry)

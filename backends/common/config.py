@@ -58,10 +58,13 @@ RESUME_MODES = ("auto", "restart")
 @dataclass(frozen=True)
 class EnvConfig:
     """``env``: a :func:`dreamsmooth.envs.make` name (or ``py:<module>:<factory>`` / ``gym:<id>``,
-    :func:`.loop.make_env`) and its keyword options."""
+    :func:`.loop.make_env`) and its keyword options.
+    ``workers``: the worker processes the training envs step in (:mod:`.env_pool`): ``0`` in this
+    process, ``N`` (dividing ``algo.num_envs``), or ``"auto"``; the stored steps do not depend on it."""
 
     name: str
     options: dict = field(default_factory=dict)
+    workers: int | str = 0
 
 
 @dataclass(frozen=True)
@@ -150,9 +153,12 @@ class RunConfig:
             env = {"name": env}
         if not isinstance(env, Mapping) or not isinstance(env.get("name"), str) or not env.get("name"):
             raise ValueError(f"env.name: expected an environment name (a string), got {env!r}")
-        unknown = sorted(set(env) - {"name", "options"})
+        unknown = sorted(set(env) - {"name", "options", "workers"})
         if unknown:
-            raise ValueError(f"env: unknown keys {unknown}; allowed: name, options")
+            raise ValueError(f"env: unknown keys {unknown}; allowed: name, options, workers")
+        workers = 0 if env.get("workers") is None else env["workers"]
+        if workers != "auto" and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
+            raise ValueError(f"env.workers: expected an integer >= 0 or 'auto', got {workers!r}")
         options = env.get("options") or {}
         if not isinstance(options, Mapping):
             raise ValueError(f"env.options: expected a mapping of keyword arguments, got {options!r}")
@@ -162,7 +168,7 @@ class RunConfig:
         smooth = get("smooth") or {"kernel": "none"}
         if not isinstance(smooth, Mapping):
             raise ValueError(f"smooth: expected RewardSmoother keyword arguments (a mapping), got {smooth!r}")
-        values: dict[str, Any] = dict(env=EnvConfig(str(env["name"]), dict(options)), algo=dict(algo),
+        values: dict[str, Any] = dict(env=EnvConfig(str(env["name"]), dict(options), workers=workers), algo=dict(algo),
                                       smooth=dict(smooth), replay=_replay_config(get("replay")))
         defaults = {f.name: f.default for f in dataclasses.fields(cls)}
         for key in cls.SCALAR_KEYS:

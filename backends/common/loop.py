@@ -39,6 +39,7 @@ import numpy as np
 
 from dreamsmooth import RewardSmoother
 
+from . import env_pool
 from . import checkpoint, demos, guards, metrics, progress, sparse_sampler
 from .agent import LoopClock, check_agent
 from .collect import EnvStepper
@@ -154,10 +155,10 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
     num_envs = int(spec.num_envs)
     if num_envs < 1:
         raise ValueError(f"algo.num_envs must be >= 1, got {num_envs}")
-    raw_envs = [first_env] + [make_env(env_name, env_options, seed + i) for i in range(1, num_envs)]
     wrap = getattr(agent, "wrap_env", lambda e: e)
-    envs = [wrap(e) for e in raw_envs]
-    repeat = int(getattr(raw_envs[0], "action_repeat", 1) or 1)
+    # the training envs, here or in env.workers worker processes (env_pool.py): the same steps either way
+    envs = env_pool.make_pool(env_name, env_options, seed, num_envs, run.env.workers, wrap, first_env=first_env)
+    repeat = int(getattr(first_env, "action_repeat", 1) or 1)
     clock = LoopClock(action_repeat=repeat)  # the agent's read-only view of the counters (agent.py)
     if getattr(agent, "bind_clock", None) is not None:
         agent.bind_clock(clock)
@@ -206,11 +207,11 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
         if observe is not None:  # the restored replay first: the agent's copy is never checkpointed
             observed(stored_entries(rb))
         observed(transform.flush(rb))  # the cut episode: its pending steps are written (as truncated)
-        for i, env in enumerate(envs):  # new episodes, not the first ones again
-            env.set_seed(seed + i + 1 + counters["agent_steps"])
+        for i in range(num_envs):  # new episodes, not the first ones again
+            envs.set_seed(i, seed + i + 1 + counters["agent_steps"])
         print(f"resuming {run_dir} from agent step {counters['agent_steps']} of {total}", flush=True)
     elif demo_episodes:  # a new run: the demonstrations go in first, smoothed like any episode
-        demo_batch = demos.insert(rb, envs[0], demo_episodes, spec.obs_keys, stream=num_envs)
+        demo_batch = demos.insert(rb, envs.spec_env, demo_episodes, spec.obs_keys, stream=num_envs)
         if observe is not None:
             observed(stored_entries(rb))
         observe_demos = getattr(agent, "observe_demonstrations", None)
@@ -323,7 +324,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
                           "steps): it trained nothing; raise steps=", stacklevel=3)
     finally:
         logger.close()
-        for env in [*envs, *([eval_env] if eval_env is not None else [])]:
+        for env in [envs, *([eval_env] if eval_env is not None else [])]:
             try:
                 env.close()
             except Exception:  # noqa: BLE001 - closing must not hide the run's own error
