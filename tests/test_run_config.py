@@ -34,6 +34,8 @@ def test_harness_yaml_restates_exactly_the_run_config_defaults():
     the config groups and Hydra's own) and the same values."""
     yaml = OmegaConf.to_container(OmegaConf.load(HARNESS_YAML), resolve=False)
     groups = {"defaults", "hydra"}
+    # the env group's one key that is not the env's own: env.workers (EnvConfig)
+    assert yaml.pop("env") == {"workers": RunConfig.from_config({"env": "spike"}).env.workers}
     assert set(yaml) - groups == set(RunConfig.SCALAR_KEYS) | {"replay"}
     fields = {f.name: f for f in dataclasses.fields(RunConfig)}
     for key in RunConfig.SCALAR_KEYS:

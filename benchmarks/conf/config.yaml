@@ -12,6 +12,10 @@ defaults:
   - _self_
 
 seed: 0
+env:
+  workers: 0                 # processes the training envs step in (backends/common/env_pool.py): 0 = in this process;
+                             # N (dividing algo.num_envs): N torchrl ParallelEnv workers; auto = algo.num_envs workers
+                             # where the machine has more cores than envs, else 0. The stored steps are the same.
 replay:                      # replay options of every backend (backends/common/sparse_sampler.py)
   oversample_sparse: 0.0     # probability that a window is drawn among those holding a step with |reward| >=
                              # sparse_threshold (paper Fig. 10: 0.5, the reference's PrioritizeSparseReward); 0: uniform
@@ -42,7 +46,7 @@ hydra:
     config:
       override_dirname:
         # keys that do not change what a run computes (and algo/env, already in the path)
-        exclude_keys: [algo, env, steps, device, logger, video, threads, progress, plot, resume, eval_episodes, checkpoint_every, checkpoint_minutes, log_every]
+        exclude_keys: [algo, env, env.workers, steps, device, logger, video, threads, progress, plot, resume, eval_episodes, checkpoint_every, checkpoint_minutes, log_every]
   run:
     # deterministic, so that starting the same command again resumes the run: runs/<algo>/<env>/<name>, the
     # name from the overridden keys (seed-1_smooth-gaussian; "default": none), every part a safe file name
