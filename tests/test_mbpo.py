@@ -520,3 +520,227 @@ def test_demonstrations_from_a_file_of_episodes(tmp_path):
     hand = presets.resolve(OmegaConf.create({"preset": "paper", "demos": str(path)}), "hand")
     assert (hand.num_demos, hand.pretrain_steps) == (100, 30000)
     assert presets.resolve(OmegaConf.create({"preset": "paper"}), "robodesk").num_demos == 68
+
+
+# ---------------------------------------------------------------------------- the fast paths' math
+import copy  # noqa: E402
+
+from torch.nn import functional as F  # noqa: E402
+
+from dreamsmooth.backends.mbpo.ensemble import EnsembleLinear  # noqa: E402
+from dreamsmooth.backends.mbpo.sac import QEnsemble, Sac  # noqa: E402
+
+
+def test_ensemble_layer_is_each_members_own_linear_layer():
+    """The batched [E, B, in] layer against a per-member loop of F.linear with the same weights:
+    outputs and every gradient."""
+    torch.manual_seed(0)
+    layer = EnsembleLinear(3, 5, 4)
+    with torch.no_grad():
+        layer.bias.normal_()
+    x = torch.randn(3, 6, 5, requires_grad=True)
+    g = torch.randn(3, 6, 4)
+    (layer(x) * g).sum().backward()
+    w = layer.weight.detach().clone().requires_grad_(True)
+    b = layer.bias.detach().clone().requires_grad_(True)
+    xr = x.detach().clone().requires_grad_(True)
+    ref = torch.stack([F.linear(xr[e], w[e].T, b[e, 0]) for e in range(3)])
+    (ref * g).sum().backward()
+    torch.testing.assert_close(layer(x), ref)
+    for mine, theirs in ((x.grad, xr.grad), (layer.weight.grad, w.grad), (layer.bias.grad, b.grad)):
+        torch.testing.assert_close(mine, theirs)
+
+
+def _adam_by_hand(params, grads, moments, step, lr, b1=0.9, b2=0.999, eps=1e-8):
+    """Kingma & Ba's Adam update, in place; ``moments`` a list of [m, v] per parameter."""
+    for p, g, mv in zip(params, grads, moments):
+        mv[0].mul_(b1).add_(g, alpha=1 - b1)
+        mv[1].mul_(b2).addcmul_(g, g, value=1 - b2)
+        m_hat, v_hat = mv[0] / (1 - b1 ** step), mv[1] / (1 - b2 ** step)
+        p.sub_(lr * m_hat / (v_hat.sqrt() + eps))
+
+
+def _decay_in_the_loss(model, x, y):
+    """The loss with the per-layer weight decay as the loss term d/2 * sum(W^2) (jannerm's form)."""
+    return model.loss(x, y) + sum(d * 0.5 * (layer.weight ** 2).sum()
+                                  for d, layer in zip(model.weight_decay, model.layers))
+
+
+def test_weight_decay_by_parameter_groups_is_the_loss_terms_update():
+    """train_step (decay in the optimiser's parameter groups, fused Adam) takes the steps of a
+    hand-written Adam on the gradient of the loss with the decay term d/2 * sum(W^2) added: the
+    decay's gradient d * W on the weights, none on the biases and log-variance bounds."""
+    torch.manual_seed(0)
+    decay = [0.3, 0.1, 0.2]  # large, so that a missing or misplaced decay shows
+    model = GaussianEnsemble(3, 2, ensemble_size=2, num_elites=1, hidden=8, layers=2, weight_decay=decay, lr=1e-2)
+    ref = GaussianEnsemble(3, 2, ensemble_size=2, num_elites=1, hidden=8, layers=2, weight_decay=decay, lr=1e-2)
+    ref.load_state_dict(model.state_dict())
+    params = list(ref.parameters())
+    moments = [[torch.zeros_like(p), torch.zeros_like(p)] for p in params]
+    for step in range(1, 6):
+        x, y = torch.randn(2, 10, 3), torch.randn(2, 10, 2)
+        loss = model.train_step(x, y)
+        assert loss == pytest.approx(float(ref.loss(x, y).detach()), rel=1e-5)  # NLL and bounds, before the step
+        grads = torch.autograd.grad(_decay_in_the_loss(ref, x, y), params)
+        with torch.no_grad():
+            _adam_by_hand(params, grads, moments, step, lr=1e-2)
+    for (name, mine), theirs in zip(model.named_parameters(), ref.parameters()):
+        torch.testing.assert_close(mine, theirs, rtol=1e-5, atol=1e-6, msg=name)
+
+
+def test_an_optimizer_state_of_the_one_group_layout_resumes_with_its_moments():
+    """A checkpoint whose model optimiser is one Adam over ``parameters()`` (the decay in the loss)
+    loads into the parameter groups and goes on with the same moments: the next step equals that
+    one-group Adam's next step on the loss with the decay term."""
+    torch.manual_seed(0)
+    decay = [0.3, 0.1, 0.2]
+    old = GaussianEnsemble(3, 2, ensemble_size=2, num_elites=1, hidden=8, layers=2, weight_decay=decay, lr=1e-2)
+    old_opt = torch.optim.Adam(old.parameters(), lr=1e-2)
+    data = [(torch.randn(2, 10, 3), torch.randn(2, 10, 2)) for _ in range(4)]
+    for x, y in data[:3]:
+        old_opt.zero_grad()
+        _decay_in_the_loss(old, x, y).backward()
+        old_opt.step()
+    new = GaussianEnsemble(3, 2, ensemble_size=2, num_elites=1, hidden=8, layers=2, weight_decay=decay, lr=1e-2)
+    saved = copy.deepcopy({"module": old.state_dict(), "optimizer": old_opt.state_dict()})  # as from a file
+    new.load_full_state_dict(saved)
+    x, y = data[3]
+    old_opt.zero_grad()
+    _decay_in_the_loss(old, x, y).backward()
+    old_opt.step()
+    new.train_step(x, y)
+    for mine, theirs in zip(new.parameters(), old.parameters()):
+        torch.testing.assert_close(mine, theirs, rtol=1e-5, atol=1e-6)
+
+
+def _tiny_sac(obs_dim=3, action_dim=2, hidden=8, gamma=0.9, tau=0.1):
+    from tensordict.nn import NormalParamExtractor
+    from torchrl.modules import MLP
+    actor = torch.nn.Sequential(MLP(in_features=obs_dim, out_features=2 * action_dim, num_cells=[hidden] * 2,
+                                    activation_class=torch.nn.ReLU), NormalParamExtractor())
+    return Sac(actor, obs_dim=obs_dim, action_dim=action_dim, hidden=hidden, depth=2, gamma=gamma, tau=tau,
+               lr=1e-3, alpha_init=0.5, target_entropy="auto")
+
+
+def _q_by_hand(q: QEnsemble, obs, action):
+    """Each member's MLP as a loop of F.linear with its weights: ``[num_q, N]``."""
+    x = torch.cat([obs, action], -1)
+    out = []
+    for e in range(q.num_q):
+        h = x
+        for i, layer in enumerate(q.layers):
+            h = F.linear(h, layer.weight[e].T, layer.bias[e, 0])
+            h = torch.relu(h) if i < len(q.layers) - 1 else h
+        out.append(h[:, 0])
+    return torch.stack(out)
+
+
+def _tanh_gaussian_by_hand(actor, obs, eps):
+    """Action tanh(u), u = loc + scale * eps, and log pi = sum(log N(u; loc, scale) - log(1 - tanh(u)^2))."""
+    loc, scale = actor(obs)
+    u = loc + scale * eps
+    logp = torch.distributions.Normal(loc, scale).log_prob(u) - torch.log1p(-torch.tanh(u) ** 2)
+    return torch.tanh(u), logp.sum(-1)
+
+
+def test_sac_losses_against_the_hand_written_formulas():
+    """Sac.losses on a tiny batch against SAC's formulas written out (Q by a per-member loop, the
+    tanh Gaussian's density by hand, the same normal draws): values, and that each loss's gradient
+    reaches only its own parameters (the actor's Q weights held constant, the target's none)."""
+    torch.manual_seed(0)
+    sac = _tiny_sac()
+    with torch.no_grad():
+        for p in sac.q_target.parameters():
+            p.add_(0.1 * torch.randn_like(p))  # a target that differs from the Qs
+    n = 7
+    obs, action, next_obs = torch.randn(n, 3), torch.rand(n, 2) * 2 - 1, torch.randn(n, 3)
+    reward, terminated = torch.randn(n, 1), torch.tensor([[False], [True]] * 3 + [[False]])
+    torch.manual_seed(5)
+    out = sac.losses(obs, action, reward, next_obs, terminated)
+    torch.manual_seed(5)
+    eps_next, eps = torch.randn(n, 2), torch.randn(n, 2)
+    alpha = 0.5
+    with torch.no_grad():
+        a2, logp2 = _tanh_gaussian_by_hand(sac.actor_net, next_obs, eps_next)
+        v2 = (_q_by_hand(sac.q_target, next_obs, a2) - alpha * logp2).min(0).values
+        y = reward[:, 0] + 0.9 * (1 - terminated[:, 0].float()) * v2
+        q = _q_by_hand(sac.q, obs, action)
+        a1, logp1 = _tanh_gaussian_by_hand(sac.actor_net, obs, eps)
+        q_pi = _q_by_hand(sac.q, obs, a1).min(0).values
+    torch.testing.assert_close(out["loss_qvalue"], ((q - y) ** 2).sum(0).mean())
+    torch.testing.assert_close(out["loss_actor"], (alpha * logp1 - q_pi).mean())
+    torch.testing.assert_close(out["loss_alpha"], (-torch.tensor(alpha).log() * (logp1 - 2.0)).mean())
+    torch.testing.assert_close(out["entropy"], -logp1.mean())
+    actor, qs = list(sac.actor_net.parameters()), list(sac.q.parameters())
+    g_actor = torch.autograd.grad(out["loss_actor"], actor + qs + [sac.log_alpha], retain_graph=True,
+                                  allow_unused=True)
+    assert all(g is None for g in g_actor[len(actor):]) and all(g is not None for g in g_actor[:len(actor)])
+    g_q = torch.autograd.grad(out["loss_qvalue"], actor + qs + [sac.log_alpha], retain_graph=True,
+                              allow_unused=True)
+    assert all(g is None for g in g_q[:len(actor)]) and g_q[-1] is None
+    assert all(g is not None for g in g_q[len(actor):-1])
+    assert torch.autograd.grad(out["loss_alpha"], [sac.log_alpha])[0] is not None
+    assert not any(p.requires_grad for p in sac.q_target.parameters())
+
+
+def test_sac_step_moves_the_targets_a_tau_of_the_way():
+    """After a step, target = (1 - tau) * target_before + tau * Q_after (Polyak averaging)."""
+    torch.manual_seed(0)
+    sac = _tiny_sac(tau=0.1)
+    before = [p.clone() for p in sac.q_target.parameters()]
+    n = 5
+    sac.step(torch.randn(n, 3), torch.rand(n, 2) * 2 - 1, torch.randn(n, 1), torch.randn(n, 3),
+             torch.zeros(n, 1, dtype=torch.bool))
+    for t0, t1, q in zip(before, sac.q_target.parameters(), sac.q.parameters()):
+        torch.testing.assert_close(t1, 0.9 * t0 + 0.1 * q)
+        assert not torch.equal(t1, t0)
+
+
+def test_sac_matches_torchrls_sac_loss_on_the_same_weights():
+    """The losses equal torchrl's SACLoss (2 Qs, l2, delayed Qs, TD(0)) with the same actor, Q and
+    target weights and the same normal draws."""
+    from tensordict.nn import TensorDictModule
+    from torchrl.data import Bounded
+    from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+    from torchrl.objectives import SACLoss
+    torch.manual_seed(0)
+    sac = _tiny_sac()
+    with torch.no_grad():
+        for p in sac.q_target.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    actor = ProbabilisticActor(TensorDictModule(sac.actor_net, in_keys=["observation"], out_keys=["loc", "scale"]),
+                               in_keys=["loc", "scale"], distribution_class=TanhNormal,
+                               distribution_kwargs={"low": -torch.ones(2), "high": torch.ones(2)})
+    qnet = ValueOperator(MLP(in_features=5, out_features=1, num_cells=[8, 8], activation_class=torch.nn.ReLU),
+                         in_keys=["observation", "action"])
+    loss = SACLoss(actor, qnet, num_qvalue_nets=2, loss_function="l2", alpha_init=0.5, target_entropy="auto",
+                   action_spec=Bounded(-1.0, 1.0, shape=(2,)), delay_qvalue=True)
+    loss.make_value_estimator(gamma=0.9)
+    with torch.no_grad():
+        for name, mine in (("qvalue_network_params", sac.q), ("target_qvalue_network_params", sac.q_target)):
+            params = getattr(loss, name)
+            linears = [k for k in params.keys(True, True) if k[-1] == "weight"]
+            biases = [k for k in params.keys(True, True) if k[-1] == "bias"]
+            for wk, bk, layer in zip(linears, biases, mine.layers):
+                params.get(wk).copy_(layer.weight.transpose(1, 2))
+                params.get(bk).copy_(layer.bias[:, 0])
+    n = 7
+    obs, action, next_obs = torch.randn(n, 3), torch.rand(n, 2) * 2 - 1, torch.randn(n, 3)
+    reward, terminated = torch.randn(n, 1), torch.tensor([[False], [True]] * 3 + [[False]])
+    td = TensorDict({"observation": obs, "action": action,
+                     "next": {"observation": next_obs, "reward": reward, "done": terminated,
+                              "terminated": terminated}}, [n])
+    torch.manual_seed(5)
+    theirs = loss(td)
+    torch.manual_seed(5)
+    mine = sac.losses(obs, action, reward, next_obs, terminated)
+    for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"):
+        torch.testing.assert_close(mine[k], theirs[k].detach() if k in ("alpha", "entropy") else theirs[k], msg=k)
+
+
+def test_a_checkpoint_of_the_torchrl_loss_layout_is_refused_clearly():
+    agent = agent_for(cfg_for())
+    state = agent.state_dict()
+    state["loss"] = state.pop("sac")
+    with pytest.raises(ValueError, match="'sac'.*start a new run"):
+        agent.load_state_dict(state)

@@ -18,9 +18,9 @@ Data flow inside :meth:`Mbpo.update` (the loop calls it ``update_ratio`` times p
    into the *model* buffer (never smoothed), sized to hold ``model_retain_epochs`` epochs.
    Model rollouts never terminate (MBPO uses hand-written per-env termination functions; the
    project's envs have none that the agent could know, and Hand/DMC/RoboDesk do not terminate).
-3. One SAC step (torchrl ``SACLoss``: 2 Qs with target networks updated by ``SoftUpdate``,
-   automatic entropy with target -dim(A)) on ``real_ratio * batch_size`` of the real batch and
-   the rest sampled from the model buffer.
+3. One SAC step (:mod:`.sac`: torchrl ``SACLoss``'s math on plain tensors; 2 Qs with soft-updated
+   target networks, automatic entropy with target -dim(A)) on ``real_ratio * batch_size`` of the
+   real batch and the rest sampled from the model buffer.
 
 Acting: the SAC actor (tanh Gaussian in [-1, 1], the env's actions scaled by ``ActionScaling``
 where its bounds differ), its mode in evaluations. Reward diagnostics: the elites' mean reward
@@ -36,8 +36,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
-from torchrl.objectives import SACLoss, SoftUpdate
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
 
 from dreamsmooth.backends.common.actions import needs_unit_scaling, unit_action_env
 from dreamsmooth.backends.common.agent import Clock, TrainSpec
@@ -48,6 +47,7 @@ from dreamsmooth.backends.common.demos import DemoSource
 from . import presets
 from .buffers import TransitionBuffer, model_buffer_capacity, rollout_length
 from .ensemble import GaussianEnsemble
+from .sac import Sac
 
 OBS_KEY = "observation"
 
@@ -88,21 +88,9 @@ class Mbpo:
             distribution_kwargs={"low": -torch.ones(action_dim, device=self.device),
                                  "high": torch.ones(action_dim, device=self.device)},
             return_log_prob=False).to(self.device)
-        self.qnet = ValueOperator(MLP(in_features=obs_dim + action_dim, out_features=1, num_cells=[width] * depth,
-                                      activation_class=nn.ReLU), in_keys=[OBS_KEY, "action"]).to(self.device)
-        target_entropy = p.target_entropy
-        self.loss = SACLoss(self.actor, self.qnet, num_qvalue_nets=2, loss_function="l2",
-                            alpha_init=float(p.alpha_init),
-                            target_entropy=target_entropy if target_entropy == "auto" else float(target_entropy),
-                            action_spec=None if target_entropy != "auto" else _unit_box(action_dim, self.device),
-                            delay_qvalue=True).to(self.device)
-        self.loss.make_value_estimator(gamma=float(p.gamma))
-        self.target_updater = SoftUpdate(self.loss, tau=float(p.tau))
-        lr = float(p.lr)
-        self.optimizers = {
-            "actor": torch.optim.Adam(self.loss.actor_network_params.flatten_keys().values(), lr=lr),
-            "qvalue": torch.optim.Adam(self.loss.qvalue_network_params.flatten_keys().values(), lr=lr),
-            "alpha": torch.optim.Adam([self.loss.log_alpha], lr=lr)}
+        self.sac = Sac(actor_net, obs_dim=obs_dim, action_dim=action_dim, hidden=width, depth=depth,
+                       gamma=float(p.gamma), tau=float(p.tau), lr=float(p.lr), alpha_init=float(p.alpha_init),
+                       target_entropy=p.target_entropy, device=self.device)
         self.real = TransitionBuffer(int(p.buffer_size), obs_dim, action_dim, self.device)
         self.rollout_len = rollout_length(p.rollout_schedule, 0)
         self.model_data = TransitionBuffer(self._model_capacity(self.rollout_len), obs_dim, action_dim, self.device)
@@ -234,8 +222,10 @@ class Mbpo:
         out.update(self.sac_step(batch))
         return out
 
-    def sac_batch(self, batch: TensorDictBase) -> TensorDict:
-        """``real_ratio * batch_size`` real transitions of the loop's batch and the rest from the model buffer."""
+    def sac_batch(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
+        """``real_ratio * batch_size`` real transitions of the loop's batch and the rest from the
+        model buffer: the buffer fields (``observation``, ``action``, ``reward [N, 1]``,
+        ``next_observation``, ``terminated [N, 1]``)."""
         b = int(self.p.batch_size)
         flat = batch.reshape(-1)
         n_real = min(int(round(float(self.p.real_ratio) * b)), flat.shape[0])
@@ -243,25 +233,13 @@ class Mbpo:
             n_real = flat.shape[0]
         real = _fields(flat[:n_real])
         model = self.model_data.sample(b - n_real) if b > n_real else None
-        data = {k: torch.cat([real[k], model[k]]) if model is not None else real[k] for k in real}
-        n = data["observation"].shape[0]
-        term = data["terminated"].bool()
-        return TensorDict({OBS_KEY: data["observation"], "action": data["action"],
-                           "next": TensorDict({OBS_KEY: data["next_observation"], "reward": data["reward"],
-                                               "done": term, "terminated": term}, [n])}, [n], device=self.device)
+        return {k: torch.cat([real[k], model[k]]) if model is not None else real[k] for k in real}
 
     def sac_step(self, batch: TensorDictBase) -> dict[str, float]:
-        td = self.sac_batch(batch)
-        losses = self.loss(td)
-        total = losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_alpha"]
-        for opt in self.optimizers.values():
-            opt.zero_grad(set_to_none=True)
-        total.backward()
-        for opt in self.optimizers.values():
-            opt.step()
-        self.target_updater.step()
-        out = {ACTOR_LOSS: float(losses["loss_actor"].detach()), CRITIC_LOSS: float(losses["loss_qvalue"].detach())}
-        out.update({f"sac/{k}": float(losses[k].detach()) for k in ("loss_alpha", "alpha", "entropy")})
+        d = self.sac_batch(batch)
+        losses = self.sac.step(d["observation"], d["action"], d["reward"], d["next_observation"], d["terminated"])
+        out = {ACTOR_LOSS: float(losses["loss_actor"]), CRITIC_LOSS: float(losses["loss_qvalue"])}
+        out.update({f"sac/{k}": float(losses[k]) for k in ("loss_alpha", "alpha", "entropy")})
         return out
 
     @torch.no_grad()
@@ -272,25 +250,21 @@ class Mbpo:
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
-        return {"model": self.model.full_state_dict(), "loss": self.loss.state_dict(),
-                "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
+        return {"model": self.model.full_state_dict(), "sac": self.sac.full_state_dict(),
                 "model_data": self.model_data.state_dict(), "rollout_len": self.rollout_len,
                 "counters": dict(self.counters), "params": _plain(self.p.as_dict())}
 
     def load_state_dict(self, state: dict) -> None:
+        if "sac" not in state:
+            raise ValueError("MBPO checkpoint: no 'sac' entry (it holds 'loss', the layout of torchrl's SACLoss "
+                             "written by an earlier version of this backend, which cannot be resumed by this one); "
+                             "start a new run")
         self.model.load_full_state_dict(state["model"])
-        self.loss.load_state_dict(state["loss"])
-        for k, o in self.optimizers.items():
-            o.load_state_dict(state["optimizers"][k])
+        self.sac.load_full_state_dict(state["sac"])
         self.model_data.load_state_dict(state["model_data"])
         self.rollout_len = int(state["rollout_len"])
         self.counters = {k: state["counters"].get(k) for k in self.counters}
         self.counters["model_trainings"] = int(self.counters["model_trainings"] or 0)
-
-
-def _unit_box(action_dim: int, device):
-    from torchrl.data import Bounded
-    return Bounded(-1.0, 1.0, shape=(action_dim,), device=device)
 
 
 def _fields(td: TensorDictBase) -> dict[str, torch.Tensor]:

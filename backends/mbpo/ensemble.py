@@ -10,8 +10,11 @@ behaviour of jannerm/mbpo (``mbpo/models/bnn.py``, ``constructor.py``) and faceb
 * Learned log-variance bounds (shared by the members, as in the references): ``max_logvar``
   (init 0.5) and ``min_logvar`` (init -10); ``logvar = max - softplus(max - raw)`` then
   ``logvar = min + softplus(logvar - min)``; the loss adds ``0.01 * (sum max - sum min)``.
-* Loss: Gaussian NLL ``mean((mu - y)^2 exp(-logvar) + logvar)`` summed over members, plus L2 weight
-  decay per layer (``weight_decay``: one value or one per layer, jannerm's 2.5e-5 ... 1e-4).
+* Loss: Gaussian NLL ``mean((mu - y)^2 exp(-logvar) + logvar)`` summed over members. L2 weight
+  decay per layer (``weight_decay``: one value or one per layer, jannerm's 2.5e-5 ... 1e-4, on the
+  weights, not the biases) is the optimiser's: one Adam parameter group per layer whose
+  ``weight_decay`` adds ``d * W`` to the gradient, the gradient of a loss term ``d/2 * sum(W^2)``
+  (jannerm's formulation), without computing that term; the reported loss leaves it out.
   ``nll_beta > 0``: beta-NLL (Seitzer et al., ICLR 2022; not in MBPO or its references), each
   element's NLL weighted by ``stop_gradient(var ** beta)``; ``beta = 1`` gives the mean the gradient
   of a plain MSE. With ``beta = 0`` (MBPO's loss) a learned variance can explain rare large targets
@@ -35,6 +38,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from dreamsmooth.backends.common import interrupt, progress
 from dreamsmooth.backends.common.metrics import MODEL_LOSS, REWARD_LOSS
 
 
@@ -78,7 +82,14 @@ class GaussianEnsemble(nn.Module):
         for name, dim in (("in_std", in_dim), ("out_std", out_dim)):
             self.register_buffer(name, torch.ones(dim))
         self.register_buffer("elites", torch.arange(num_elites))
-        self.optimizer = torch.optim.Adam(self.parameters(), lr=lr)
+        # fused: Adam's one-pass kernel (torch has it for the project's devices, CPU and CUDA)
+        self.optimizer = torch.optim.Adam(self._param_groups(), lr=lr, fused=True)
+
+    def _param_groups(self) -> list[dict]:
+        """Each layer's weight with its decay, then every other parameter undecayed (biases, bounds)."""
+        weights = [{"params": [layer.weight], "weight_decay": d} for d, layer in zip(self.weight_decay, self.layers)]
+        rest = [p for layer in self.layers for p in [layer.bias]] + [self.max_logvar, self.min_logvar]
+        return weights + [{"params": rest, "weight_decay": 0.0}]
 
     # ------------------------------------------------------------------ forward
     def _forward_normalised(self, xn: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -116,9 +127,16 @@ class GaussianEnsemble(nn.Module):
             nll = nll * torch.exp(self.nll_beta * logvar).detach()
         self.last_reward_nll = nll[..., 0].detach().mean()  # output 0 is the reward: its term, per member
         nll = nll.mean(dim=(1, 2)).sum()
-        decay = sum(d * 0.5 * (layer.weight ** 2).sum() for d, layer in zip(self.weight_decay, self.layers))
         bounds = 0.01 * (self.max_logvar.sum() - self.min_logvar.sum())
-        return nll + decay + bounds
+        return nll + bounds  # weight decay: the optimiser's parameter groups
+
+    def train_step(self, xn: torch.Tensor, yn: torch.Tensor) -> float:
+        """One Adam step on the minibatch ``xn [E, N, in]``, ``yn [E, N, out]`` (normalised); its loss."""
+        loss = self.loss(xn, yn)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        return float(loss.detach())
 
     @torch.no_grad()
     def member_mse(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -143,8 +161,8 @@ class GaussianEnsemble(nn.Module):
             max_holdout: int = 5000, max_epochs: int | None = None, patience: int = 5,
             improvement: float = 0.01) -> dict[str, float]:
         """Train on ``x [N, in]``, ``y [N, out]`` with early stopping on a held-out split; sets
-        the elites. Returns ``model_loss`` (the last epoch's mean loss per member: NLL, weight decay
-        and log-variance bounds), ``reward_loss`` (the last epoch's mean of the reward output's NLL
+        the elites. Returns ``model_loss`` (the last epoch's mean loss per member: NLL and
+        log-variance bounds; the weight decay is the optimiser's), ``reward_loss`` (the last epoch's mean of the reward output's NLL
         term per member, standardised units), ``model/holdout_loss`` (elites' mean held-out MSE)
         and ``model/epochs``."""
         n = x.shape[0]
@@ -165,12 +183,10 @@ class GaussianEnsemble(nn.Module):
             order = train[torch.argsort(torch.rand(self.ensemble_size, n_train, device=x.device), dim=1)]
             total, reward_total, batches = 0.0, 0.0, 0
             for start in range(0, n_train, batch_size):
+                if batches and interrupt.requested():  # a stop: end the fit at the best snapshot so far
+                    break
                 idx = order[:, start:start + batch_size]
-                loss = self.loss(xn[idx], yn[idx])
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                self.optimizer.step()
-                total, batches = total + float(loss.detach()), batches + 1
+                total, batches = total + self.train_step(xn[idx], yn[idx]), batches + 1
                 reward_total += float(self.last_reward_nll)
             train_loss = total / max(batches, 1) / self.ensemble_size
             reward_loss = reward_total / max(batches, 1)
@@ -185,7 +201,8 @@ class GaussianEnsemble(nn.Module):
                         saved[better] = p[better]
             else:
                 since += 1
-            if since > patience:
+            progress.detail(f"model fit epoch {epoch}")
+            if since > patience or interrupt.requested():
                 break
         with torch.no_grad():  # the best held-out snapshot of every member
             for saved, p in zip(snapshot, self._member_params()):
@@ -204,4 +221,26 @@ class GaussianEnsemble(nn.Module):
 
     def load_full_state_dict(self, state: dict) -> None:
         self.load_state_dict(state["module"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        opt = state["optimizer"]
+        if len(opt["param_groups"]) == 1 and len(self.optimizer.param_groups) > 1:
+            opt = self._regroup(opt)
+        self.optimizer.load_state_dict(opt)
+
+    def _regroup(self, opt: dict) -> dict:
+        """An optimiser state of the one-group layout (weight decay in the loss, params in
+        ``self.parameters()`` order) mapped onto the parameter groups; the per-parameter Adam
+        moments carry over unchanged."""
+        old_ids = {id(p): i for i, p in enumerate(self.parameters())}
+        if len(old_ids) != len(opt["param_groups"][0]["params"]):
+            raise ValueError(f"model optimizer state: {len(opt['param_groups'][0]['params'])} parameters, "
+                             f"this ensemble has {len(old_ids)}")
+        state, groups, j = {}, [], 0
+        for group in self.optimizer.param_groups:
+            ids = []
+            for p in group["params"]:
+                if old_ids[id(p)] in opt["state"]:
+                    state[j] = opt["state"][old_ids[id(p)]]
+                ids.append(j)
+                j += 1
+            groups.append({**{k: v for k, v in group.items() if k != "params"}, "params": ids})
+        return {"state": state, "param_groups": groups}

@@ -1,0 +1,129 @@
+"""MBPO's policy learner: SAC (Haarnoja et al. 2018, the variant without a value network) on plain tensors.
+
+The same math as torchrl's ``SACLoss(num_qvalue_nets=2, loss_function="l2", delay_qvalue=True)``
+with its TD(0) target and ``SoftUpdate``, written out here because that loss costs more than the
+update itself at MBPO's sizes: every call goes through TensorDicts, a vmapped functional Q and
+per-call parameter views. Here the Q ensemble is one module whose layers are batched matmuls over
+``[num_q, B, d]`` and the actor is the plain network behind the acting ``ProbabilisticActor``.
+
+Per step on ``(s, a, r, s', terminated)`` (``alpha = exp(log_alpha)``, held constant in the actor
+and critic terms):
+
+* target ``y = r + gamma * (1 - terminated) * min_i (Qtarget_i(s', a') - alpha * log pi(a'|s'))``
+  with ``a' ~ pi(s')``, no gradient;
+* ``loss_qvalue = mean_b sum_i (Q_i(s, a) - y)^2``;
+* ``loss_actor = mean_b (alpha * log pi(a~|s) - min_i Q_i(s, a~))`` with ``a~ ~ pi(s)``
+  reparameterised and the Q weights held constant (gradients reach the actor only);
+* ``loss_alpha = mean_b (-log_alpha * (log pi(a~|s) + target_entropy))``, ``log pi`` held constant;
+* one backward of the sum, one Adam step (lr ``lr``) of the actor, Q and alpha parameters, then
+  ``Qtarget <- (1 - tau) Qtarget + tau Q``.
+
+The policy is a tanh Gaussian (torchrl's ``TanhNormal`` in [-1, 1]), its action and log-probability
+from the same pre-tanh draw (``rsample_and_log_prob``), as torchrl's loss takes them.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+from torchrl.modules import TanhNormal
+
+from .ensemble import EnsembleLinear
+
+
+class QEnsemble(nn.Module):
+    """``num_q`` independent MLPs ``[obs, action] -> Q`` (``depth`` ReLU layers of ``hidden``),
+    each layer one batched matmul over the members. Initialised as ``nn.Linear`` (weights and
+    biases uniform in ``+-1/sqrt(fan_in)``), each member drawn independently."""
+
+    def __init__(self, num_q: int, in_features: int, hidden: int, depth: int):
+        super().__init__()
+        sizes = [in_features] + [hidden] * depth + [1]
+        self.num_q = num_q
+        self.layers = nn.ModuleList(EnsembleLinear(num_q, a, b) for a, b in zip(sizes[:-1], sizes[1:]))
+        with torch.no_grad():
+            for layer in self.layers:
+                bound = 1.0 / math.sqrt(layer.weight.shape[1])
+                layer.weight.uniform_(-bound, bound)
+                layer.bias.uniform_(-bound, bound)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor, *, frozen: bool = False) -> torch.Tensor:
+        """``Q [num_q, N]`` of ``obs [N, o]``, ``action [N, a]``; ``frozen``: the weights held
+        constant (gradients reach the inputs only)."""
+        x = torch.cat([obs, action], -1)
+        h = x.unsqueeze(0).expand(self.num_q, *x.shape)
+        last = len(self.layers) - 1
+        for i, layer in enumerate(self.layers):
+            w, b = (layer.weight.detach(), layer.bias.detach()) if frozen else (layer.weight, layer.bias)
+            h = torch.baddbmm(b, h, w)
+            if i < last:
+                h = F.relu(h, inplace=True)  # the matmul's backward does not need its output
+        return h.squeeze(-1)
+
+
+class Sac(nn.Module):
+    """SAC on ``actor_net`` (``obs [N, o] -> (loc, scale) [N, a]``, the acting actor's network) and
+    a fresh Q ensemble, on ``device``; see the module docstring for the losses. ``target_entropy``:
+    a number or ``"auto"`` (``-action_dim``)."""
+
+    def __init__(self, actor_net: nn.Module, *, obs_dim: int, action_dim: int, hidden: int, depth: int,
+                 gamma: float, tau: float, lr: float, alpha_init: float, target_entropy, num_q: int = 2,
+                 device="cpu"):
+        super().__init__()
+        self.actor_net = actor_net
+        self.q = QEnsemble(num_q, obs_dim + action_dim, hidden, depth)
+        self.q_target = copy.deepcopy(self.q).requires_grad_(False)
+        self.log_alpha = nn.Parameter(torch.tensor(math.log(float(alpha_init))))
+        self.target_entropy = -float(action_dim) if target_entropy == "auto" else float(target_entropy)
+        self.gamma, self.tau, self.action_dim = float(gamma), float(tau), action_dim
+        self.register_buffer("action_high", torch.ones(action_dim), persistent=False)
+        self.to(device)
+        # Adam is per parameter: one optimiser over the actor, Q and alpha parameters is the same
+        # update as one each, in one fused kernel call (torch has it for CPU and CUDA)
+        self.optimizer = torch.optim.Adam([*self.actor_net.parameters(), *self.q.parameters(), self.log_alpha],
+                                          lr=lr, fused=True)
+
+    def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised action ``[N, a]`` in [-1, 1] of the policy at ``obs`` and its log-probability ``[N]``."""
+        loc, scale = self.actor_net(obs)
+        return TanhNormal(loc, scale, low=-self.action_high, high=self.action_high).rsample_and_log_prob()
+
+    def losses(self, obs, action, reward, next_obs, terminated) -> dict[str, torch.Tensor]:
+        """The SAC losses of a batch (``reward``, ``terminated`` ``[N, 1]`` or ``[N]``) and the
+        ``alpha`` and ``entropy`` (``-mean log pi``) diagnostics."""
+        alpha = self.log_alpha.detach().exp()
+        reward, terminated = reward.reshape(-1), terminated.reshape(-1)
+        with torch.no_grad():
+            next_action, next_logp = self.sample(next_obs)
+            next_value = (self.q_target(next_obs, next_action) - alpha * next_logp).min(0).values
+            target = reward + self.gamma * (~terminated.bool()).to(reward.dtype) * next_value
+        loss_q = ((self.q(obs, action) - target) ** 2).sum(0).mean()
+        new_action, logp = self.sample(obs)
+        min_q = self.q(obs, new_action, frozen=True).min(0).values
+        loss_actor = (alpha * logp - min_q).mean()
+        loss_alpha = (-self.log_alpha * (logp.detach() + self.target_entropy)).mean()
+        return {"loss_actor": loss_actor, "loss_qvalue": loss_q, "loss_alpha": loss_alpha, "alpha": alpha,
+                "entropy": -logp.detach().mean()}
+
+    def step(self, obs, action, reward, next_obs, terminated) -> dict[str, torch.Tensor]:
+        """One SAC update (losses, one backward, Adam steps, soft target update); the detached losses."""
+        out = self.losses(obs, action, reward, next_obs, terminated)
+        self.optimizer.zero_grad(set_to_none=True)
+        (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
+        self.optimizer.step()
+        with torch.no_grad():
+            for target, source in zip(self.q_target.parameters(), self.q.parameters()):
+                target.lerp_(source, self.tau)
+        return {k: v.detach() for k, v in out.items()}
+
+    # ------------------------------------------------------------------ checkpoints
+    def full_state_dict(self) -> dict:
+        return {"module": self.state_dict(), "optimizer": self.optimizer.state_dict()}
+
+    def load_full_state_dict(self, state: dict) -> None:
+        self.load_state_dict(state["module"])
+        self.optimizer.load_state_dict(state["optimizer"])
