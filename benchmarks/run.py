@@ -29,6 +29,7 @@ the job's log), the other jobs run, and the command ends with a summary and a no
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import importlib
 import importlib.util
@@ -37,22 +38,22 @@ import logging
 import math
 import os
 import pathlib
-import difflib
 import shutil
 import sys
 import tempfile
 import time
+import types
 import urllib.parse
 from collections.abc import Callable
 
 import hydra
-import torch
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 
 HERE = pathlib.Path(__file__).resolve().parent
 CONF_DIR = HERE / "conf"
+REPO = HERE.parent
 if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
@@ -70,6 +71,26 @@ class ConfigError(ValueError):
     """A bad configuration, detected before training starts. The message names the key."""
 
 
+# ---------------------------------------------------------------------------- torch-free modules
+
+def light_module(folder: str, module: str) -> types.ModuleType:
+    """``<folder>/<module>.py`` of this checkout (``envs/catalog.py``, ``smoothing/kernels.py``,
+    ``backends/common/run_logger.py``) imported without the ``dreamsmooth`` package's
+    ``__init__``, which imports torch: for the checks that run before anything imports torch, so
+    that ``--help``, ``--list`` and a config error answer quickly. A copy beside the real module,
+    used only for pure checks (it holds no state the run uses)."""
+    package = "_dreamsmooth_light_" + folder.replace("/", "_")
+    if package not in sys.modules:
+        stub = types.ModuleType(package)
+        stub.__path__ = [str(REPO / folder)]
+        sys.modules[package] = stub
+    return importlib.import_module(f"{package}.{module}")
+
+
+def _catalog() -> types.ModuleType:
+    return light_module("envs", "catalog")
+
+
 # ---------------------------------------------------------------------------- config groups
 
 def algo_names() -> list[str]:
@@ -78,6 +99,11 @@ def algo_names() -> list[str]:
 
 
 def env_names() -> list[str]:
+    """:func:`dreamsmooth.envs.names`, read from ``envs/names.json`` without importing torch while
+    that file is current (:func:`dreamsmooth.envs.catalog.listed_names`), else from the registry."""
+    listed = _catalog().listed_names()
+    if listed is not None:
+        return listed
     from dreamsmooth import envs
 
     return list(envs.names())
@@ -221,12 +247,17 @@ def _flat(node, prefix: str = "") -> dict[str, object]:
     return {prefix[:-1]: node}
 
 
-def resolve_entry(cfg: DictConfig) -> Callable:
-    """The backend's ``train`` from ``algo.entry`` (``"package.module:function"``)."""
+def _entry_parts(cfg: DictConfig) -> tuple[str, str]:
     entry = cfg.algo.get("entry")
     if not isinstance(entry, str) or ":" not in entry:
         raise ConfigError(f"algo.entry: expected 'module:function', got {entry!r}")
     module_name, func_name = entry.split(":", 1)
+    return module_name, func_name
+
+
+def resolve_entry(cfg: DictConfig) -> Callable:
+    """The backend's ``train`` from ``algo.entry`` (``"package.module:function"``)."""
+    module_name, func_name = _entry_parts(cfg)
     try:
         module = importlib.import_module(module_name)
     except ImportError as e:
@@ -254,7 +285,7 @@ def resolve_device(value: str) -> str:
         raise ConfigError(str(e)) from e
 
 
-def observation_keys(env_cfg: DictConfig, known: list[str]) -> list[str]:
+def observation_keys(env_cfg: DictConfig) -> list[str]:
     """Observation keys (``observation``/``pixels``) the configured env provides; builds it once,
     so that unknown names (``make`` accepts more than :func:`names` lists), missing packages and
     bad options fail here, before training."""
@@ -264,9 +295,8 @@ def observation_keys(env_cfg: DictConfig, known: list[str]) -> list[str]:
     options = {} if options is None else OmegaConf.to_container(options, resolve=True)
     try:
         env = envs.make(env_cfg.name, **options)
-    except KeyError as e:  # envs.UnknownEnvironmentError
-        raise ConfigError(f"env.name: unknown environment {env_cfg.name!r}; allowed values: {_allowed(known)} "
-                          f"(and other DMC/Atari/Meta-World tasks by name) [{e}]") from e
+    except KeyError as e:  # envs.UnknownEnvironmentError: names the closest registered names
+        raise ConfigError(f"env.name: {e}") from e
     except ImportError as e:
         raise ConfigError(f"env.name: {env_cfg.name!r} cannot be built here: {e}") from e
     except (ValueError, TypeError) as e:
@@ -282,21 +312,27 @@ def observation_keys(env_cfg: DictConfig, known: list[str]) -> list[str]:
 AUTO = "auto"
 
 
+def paper_smoothing(name: str, kernel: str) -> dict[str, object]:
+    """:func:`dreamsmooth.envs.paper_smoothing` without importing torch; an unknown env name
+    raises a ``KeyError`` whose message names the closest registered names."""
+    catalog = _catalog()
+    if kernel == "ema" and catalog.family_of(name) is None:
+        raise KeyError(catalog.unknown_message(name, env_names()))
+    return catalog.paper_smoothing(name, kernel, light_module("smoothing", "kernels").KERNEL_PARAMETERS)
+
+
 def apply_paper_smoothing(cfg: DictConfig) -> dict[str, object]:
     """Replace each ``auto`` value under ``cfg.smooth`` by the paper's setting for ``cfg.env.name``
     (:func:`dreamsmooth.envs.paper_smoothing`: Table 1, e.g. EMA alpha 0.3 on Hand, 0.33 on DMC), in
     place, so that the run's config.yaml holds the number; returns ``{param: value}`` set."""
-    from dreamsmooth import envs
-
     auto = [k for k in cfg.smooth if k != "kernel" and isinstance(cfg.smooth[k], str) and cfg.smooth[k] == AUTO]
     if not auto:
         return {}
     kernel = str(cfg.smooth.get("kernel"))
     try:
-        paper = envs.paper_smoothing(str(cfg.env.name), kernel)
-    except KeyError as e:  # envs.UnknownEnvironmentError
-        raise ConfigError(f"env.name: unknown environment {cfg.env.name!r}; allowed values: "
-                          f"{_allowed(env_names())} [{e}]") from e
+        paper = paper_smoothing(str(cfg.env.name), kernel)
+    except KeyError as e:
+        raise ConfigError(f"env.name: {e.args[0]}") from e
     except ValueError as e:
         raise ConfigError(f"smooth.{auto[0]}: 'auto' needs a paper setting: {e}") from e
     missing = [k for k in auto if k not in paper]
@@ -310,43 +346,37 @@ def apply_paper_smoothing(cfg: DictConfig) -> dict[str, object]:
     return applied
 
 
-def validate(cfg: DictConfig, build_env: bool = True) -> Callable:
-    """Check ``cfg`` completely before training; return the backend's train function.
-
-    Raises :class:`ConfigError` naming the offending key and the allowed values. Resolves
-    ``device: auto`` in place. ``build_env=False`` skips the observation-kind check, which
-    constructs the env once.
-    """
-    from dreamsmooth import RewardSmoother
-    from dreamsmooth.backends.common.run_logger import _parse_backends
-
+def check_config(cfg: DictConfig, build_env: bool = True) -> None:
+    """The checks of :func:`validate` that need neither torch nor a backend nor an env package:
+    every key but those checked by importing the backend (``algo.entry``), building the smoother
+    (``smooth.gamma`` / ``smooth.boundary``) and the replay sampler (``replay.*``), resolving
+    ``device`` and building the env. Raises :class:`ConfigError` naming the key and the allowed
+    values; replaces ``smooth.<param>: auto`` by the paper's setting in place."""
     for key in ("algo", "env", "smooth", *RUN_KEYS):
         if key not in cfg:
             raise ConfigError(f"{key}: missing from the config")
     algos = algo_names()
     if cfg.algo.get("name") not in algos:
         raise ConfigError(f"algo.name: unknown algorithm {cfg.algo.get('name')!r}; allowed values: {_allowed(algos)}")
-    train = resolve_entry(cfg)
+    _entry_parts(cfg)
 
-    names = env_names()
-    if not isinstance(cfg.env.get("name"), str) or (not build_env and cfg.env.name not in names):
-        raise ConfigError(f"env.name: unknown environment {cfg.env.get('name')!r}; allowed values: {_allowed(names)}")
+    name = cfg.env.get("name")
+    if not isinstance(name, str):
+        raise ConfigError(f"env.name: expected an environment name (a string), got {name!r}")
+    if _catalog().family_of(name) is None or (not build_env and name not in env_names()):
+        raise ConfigError(f"env.name: {_catalog().unknown_message(name, env_names())}")
 
     applied = apply_paper_smoothing(cfg)
     if applied:
         settings = ", ".join(f"smooth.{k}={v}" for k, v in applied.items())
         print(f"{settings}: the paper's setting for {cfg.env.name} (Table 1); set {settings.split('=')[0]}=<value> "
               "to change it", flush=True)
-    try:
-        RewardSmoother(**OmegaConf.to_container(cfg.smooth, resolve=True))
+    smooth = OmegaConf.to_container(cfg.smooth, resolve=True)
+    kernel_params = {k: v for k, v in smooth.items() if k not in ("kernel", "gamma", "boundary")}
+    try:  # the kernel and its parameters, as RewardSmoother checks them first
+        light_module("smoothing", "kernels").make_kernel(smooth.get("kernel", "gaussian"), **kernel_params)
     except (ValueError, TypeError) as e:
         raise ConfigError(f"smooth: {e}") from e
-    try:  # replay.* (sparse-reward oversampling, backends/common/sparse_sampler.py); its messages name the key
-        from dreamsmooth.backends.common.sparse_sampler import from_config
-
-        from_config(OmegaConf.to_container(cfg.replay, resolve=True) if cfg.get("replay") is not None else None)
-    except ValueError as e:
-        raise ConfigError(str(e)) from e
 
     _check_int(cfg, "seed", 0)
     _check_int(cfg, "steps", 1)
@@ -366,22 +396,47 @@ def validate(cfg: DictConfig, build_env: bool = True) -> Callable:
     if str(cfg.get("resume", "auto")) not in RESUME_MODES:
         raise ConfigError(f"resume: expected one of {_allowed(RESUME_MODES)}, got {cfg.get('resume')!r}")
     try:
-        loggers = _parse_backends(cfg.logger)
+        loggers = light_module("backends/common", "run_logger")._parse_backends(cfg.logger)
     except ValueError as e:
         raise ConfigError(str(e)) from e
     if "wandb" in loggers and importlib.util.find_spec("wandb") is None:
         raise ConfigError("logger: 'wandb' needs the wandb package (pip install wandb); allowed values here: csv, tensorboard")
-    device = resolve_device(str(cfg.device))
-    with open_dict(cfg):
-        cfg.device = device
-
     accepted = cfg.algo.get("observations")
     if accepted is not None:
         bad = [k for k in accepted if k not in OBSERVATION_KEYS]
         if bad:
             raise ConfigError(f"algo.observations: unknown {bad}; allowed values: {_allowed(OBSERVATION_KEYS)}")
+
+
+def validate(cfg: DictConfig, build_env: bool = True) -> Callable:
+    """Check ``cfg`` completely before training; return the backend's train function.
+
+    First :func:`check_config` (nothing imported but this checkout's torch-free modules), then
+    what needs the backend, torch or the env: ``algo.entry``, the whole smoother, ``replay``,
+    ``device`` and the observation kinds the env provides. Raises :class:`ConfigError` naming
+    the offending key and the allowed values. Resolves ``device: auto`` in place.
+    ``build_env=False`` skips the observation-kind check, which constructs the env once.
+    """
+    check_config(cfg, build_env)
+    train = resolve_entry(cfg)
+    from dreamsmooth import RewardSmoother
+
+    try:
+        RewardSmoother(**OmegaConf.to_container(cfg.smooth, resolve=True))
+    except (ValueError, TypeError) as e:
+        raise ConfigError(f"smooth: {e}") from e
+    try:  # replay.* (sparse-reward oversampling, backends/common/sparse_sampler.py); its messages name the key
+        from dreamsmooth.backends.common.sparse_sampler import from_config
+
+        from_config(OmegaConf.to_container(cfg.replay, resolve=True) if cfg.get("replay") is not None else None)
+    except ValueError as e:
+        raise ConfigError(str(e)) from e
+    device = resolve_device(str(cfg.device))
+    with open_dict(cfg):
+        cfg.device = device
     if build_env:
-        provided = observation_keys(cfg.env, names)
+        accepted = cfg.algo.get("observations")
+        provided = observation_keys(cfg.env)
         if accepted is not None and not set(provided) & set(accepted):
             raise ConfigError(
                 f"env: {cfg.env.name} provides observations {provided}, but algo {cfg.algo.name} "
@@ -505,36 +560,7 @@ def prepare_run_dir(cfg: DictConfig, run_dir: pathlib.Path) -> bool:
 
 # ---------------------------------------------------------------------------- progress
 
-class ProgressBar:
-    """tqdm bar of env steps with the last return; installed as the common.progress reporter."""
-
-    RETURN_KEYS = ("eval/return", "train/return")
-
-    def __init__(self, total: int, initial: int, enabled: bool = True) -> None:
-        from tqdm.auto import tqdm
-
-        self.bar = tqdm(total=total, initial=min(initial, total), unit="step", dynamic_ncols=True,
-                        disable=not enabled, smoothing=0.1)
-        self.postfix: dict[str, str] = {}
-        self.first_step: int | None = None
-        self.last_step: int | None = None
-
-    def __call__(self, step: int, metrics) -> None:
-        if self.first_step is None:
-            self.first_step = step
-        self.last_step = step
-        for key in self.RETURN_KEYS:
-            if key in metrics and math.isfinite(float(metrics[key])):
-                self.postfix[key.split("/")[0] + "_return"] = f"{float(metrics[key]):.4g}"
-                break
-        step = min(step, self.bar.total)
-        if step > self.bar.n:
-            self.bar.update(step - self.bar.n)
-        if self.postfix:
-            self.bar.set_postfix(self.postfix, refresh=False)
-
-    def close(self) -> None:
-        self.bar.close()
+# the bar (a terminal) or the plain lines (a log, a sweep job): dreamsmooth.backends.common.progress.Display
 
 
 # ---------------------------------------------------------------------------- results
@@ -598,11 +624,11 @@ def start_line(cfg: DictConfig, run_dir: pathlib.Path, resume_step: int | None) 
 
 def run(cfg: DictConfig, run_dir: str | pathlib.Path) -> dict[str, float]:
     """Validate ``cfg``, then train (or resume) the run in ``run_dir``; returns train()'s metrics."""
+    run_dir = pathlib.Path(run_dir)
+    train = validate(cfg)
     from dreamsmooth.backends.common import checkpoint, progress
     from dreamsmooth.backends.common.run_lock import RunLock
 
-    run_dir = pathlib.Path(run_dir)
-    train = validate(cfg)
     with RunLock(run_dir):  # no other process is using the run dir while it is checked or archived
         if str(cfg.get("resume", "auto")) == "restart":
             archived = archive_run(run_dir)
@@ -612,12 +638,18 @@ def run(cfg: DictConfig, run_dir: str | pathlib.Path) -> dict[str, float]:
     resumed = checkpoint.exists(run_dir)
     start = (checkpoint.saved_step(run_dir) or 0) if resumed else 0
     print(start_line(cfg, run_dir, start if resumed else None), flush=True)
-    bar = ProgressBar(int(cfg.steps), start, enabled=bool(cfg.get("progress", True)))
+    in_sweep = bool(os.environ.get(SWEEP_RECORD_ENV))  # sweep jobs: one plain line each, named by run dir
+    bar = progress.Display(int(cfg.steps), start, enabled=bool(cfg.get("progress", True)),
+                           name=run_dir.name if in_sweep else None)
     previous = progress.set_reporter(bar)
     started, status = time.time(), "failed"
     try:
         final = train(cfg, run_dir) or {}
         status = "finished"
+    except KeyboardInterrupt as e:  # a deliberate stop (the loop's Interrupted: checkpointed)
+        name = getattr(e, "signal_name", None)
+        status = f"stopped by {name}" if name else "stopped by a second SIGINT (no checkpoint written)"
+        raise
     finally:
         progress.set_reporter(previous)
         bar.close()
@@ -695,20 +727,40 @@ def record_job(run_dir, status: str, error: str = "") -> None:
         pass
 
 
+#: refusals of a run besides :class:`ConfigError`, reported as config errors: (module, exception class)
+REFUSALS = (("dreamsmooth.backends.common.run_identity", "RunIdentityError"),
+            ("dreamsmooth.backends.common.run_lock", "RunDirLocked"))
+
+
+def refusals() -> tuple[type[BaseException], ...]:
+    """:class:`ConfigError` and the :data:`REFUSALS` whose modules are imported (an exception of a
+    module not imported cannot have been raised), so that a config error imports nothing more."""
+    found = [getattr(sys.modules[module], name) for module, name in REFUSALS if module in sys.modules]
+    return (ConfigError, *found)
+
+
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> dict[str, float] | None:
     from hydra.types import RunMode
-
-    from dreamsmooth.backends.common.run_identity import RunIdentityError
-    from dreamsmooth.backends.common.run_lock import RunDirLocked
 
     hc = HydraConfig.get()
     run_dir = hc.runtime.output_dir
     stub = is_hydra_stub(run_dir, f"{hc.job.name}.log")  # before this job writes anything
     sweep = hc.mode == RunMode.MULTIRUN
+    job = contextlib.nullcontext()
+    if sweep and os.environ.get(SWEEP_RECORD_ENV):  # the sweep's parent forwards SIGINT/SIGTERM to this job
+        from dreamsmooth.backends.common import interrupt
+
+        job = interrupt.SweepJob(os.environ[SWEEP_RECORD_ENV] + ".jobs")
+        if job.sweep_stopped():
+            if stub:
+                remove_stub_run_dir(run_dir)
+            record_job(run_dir, "not started", "the sweep was stopped before this job started")
+            return None
     try:
-        final = run(cfg, run_dir)
-    except (ConfigError, RunIdentityError, RunDirLocked) as e:
+        with job:
+            final = run(cfg, run_dir)
+    except refusals() as e:
         message = f"config error: {e}"
         if sweep:  # this job fails alone; a SystemExit would stop the launcher's other jobs too
             log.error(message)
@@ -720,6 +772,9 @@ def main(cfg: DictConfig) -> dict[str, float] | None:
         raise SystemExit(2) from None
     except KeyboardInterrupt as e:  # the loop checkpoints on SIGINT/SIGTERM and says so
         print(f"\ninterrupted: {e}" if str(e) else "\ninterrupted", file=sys.stderr)
+        if sweep:  # the launcher's worker returns; the parent reports every job
+            record_job(run_dir, "stopped", str(e) or "interrupted (no checkpoint written)")
+            return None
         raise SystemExit(130) from None
     except Exception as e:
         if sweep:
@@ -744,11 +799,16 @@ def sweep_summary(record: str | pathlib.Path) -> list[dict]:
         except ValueError:
             continue
     jobs.sort(key=lambda j: j.get("num", 0))
-    failed = [j for j in jobs if j.get("status") != "finished"]
+    stopped = [j for j in jobs if j.get("status") in ("stopped", "not started")]  # a SIGINT/SIGTERM: resumable
+    failed = [j for j in jobs if j.get("status") not in ("finished", "stopped", "not started")]
     if not jobs:
         return failed
-    print(f"sweep: {len(jobs) - len(failed)} of {len(jobs)} jobs finished" + (f", {len(failed)} failed:" if failed else ""),
+    print(f"sweep: {len(jobs) - len(failed) - len(stopped)} of {len(jobs)} jobs finished"
+          + (f", {len(stopped)} stopped" if stopped else "") + (f", {len(failed)} failed:" if failed else ""),
           file=sys.stderr)
+    for j in stopped:
+        print(f"  job #{j.get('num')} ({' '.join(j.get('overrides', []))}) {j.get('status')}: {j.get('error')}",
+              file=sys.stderr)
     for j in failed:
         print(f"  job #{j.get('num')} ({' '.join(j.get('overrides', []))}) failed: {j.get('error')} "
               f"[its log: {j.get('log')}]", file=sys.stderr)
@@ -758,11 +818,12 @@ def sweep_summary(record: str | pathlib.Path) -> list[dict]:
 # ---------------------------------------------------------------------------- command line
 
 #: The config groups the command line picks with ``group=option``.
-GROUPS = ("algo", "env", "smooth")
+GROUPS = ("algo", "env", "smooth", "experiment")
 
 
 def group_options(group: str) -> list[str]:
-    """The options of config group ``group`` (``algo``, ``env``, ``smooth``)."""
+    """The options of config group ``group`` (``algo``, ``env``, ``smooth``, ``experiment``: the
+    paper's figures, ``+experiment=<name>``)."""
     if group not in GROUPS:
         raise ValueError(f"group: expected one of {', '.join(GROUPS)}, got {group!r}")
     have = sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml")) if (CONF_DIR / group).is_dir() else []
@@ -786,12 +847,29 @@ def unknown_choice(argv: list[str]) -> str | None:
         options = group_options(key)
         for choice in (v.strip() for v in value.split(",")):
             if choice and choice not in options:
-                close = difflib.get_close_matches(choice, options, n=4, cutoff=0.0)
-                hint = f"closest: {', '.join(close)}" if close else "no close match"
-                extra = " (other DMC/Atari/Meta-World tasks: env.name=<name>)" if key == "env" else ""
-                return (f"config error: {key}={choice} is not an option ({hint}); "
+                if key == "env":  # ranked within the family the name's prefix selects (catalog.suggestion)
+                    hint = _catalog().suggestion(choice, options)
+                    extra = " (other DMC/Atari/Meta-World tasks: env.name=<name>)"
+                else:
+                    close = _catalog().closest(choice, options)
+                    hint, extra = (f"closest: {', '.join(close)}" if close else "no options"), ""
+                return (f"config error: {arg.partition('=')[0]}={choice} is not an option ({hint}); "
                         f"all {len(options)}: python benchmarks/run.py --list {key}{extra}")
     return None
+
+
+def list_text(groups=GROUPS, width: int = 100) -> str:
+    """``--list``: every option of each of ``groups``, under a line naming how to pick one."""
+    import textwrap
+
+    lines = []
+    for group in groups:
+        options = group_options(group)
+        how = "+experiment=<name>" if group == "experiment" else f"{group}=<name>"
+        lines.append(f"{group} ({how}, {len(options)}):")
+        lines += textwrap.wrap(", ".join(options), width, initial_indent="  ", subsequent_indent="  ",
+                               break_on_hyphens=False)
+    return "\n".join(lines)
 
 
 def usage() -> str:
@@ -810,40 +888,62 @@ def usage() -> str:
         "  steps=<n>       budget in agent steps (environment frames = steps x action repeat)",
         "  seed=<n>        random seed (one run dir per seed)",
         "  device=<name>   auto (cuda if available), cpu, cuda, cuda:<index>",
-        "Hydra's help (every group option and the full config) follows.",
+        "  +experiment=<name>  a paper figure's config (conf/experiment/); every group's options: --list",
+        "Every group's options and the config (with the overrides given) follow; Hydra's own flags: --hydra-help.",
         "",
     ])
 
 
+def help_text(overrides: list[str]) -> str:
+    """``--help``: :func:`usage`, every option of the command line's groups (:func:`list_text`) and the
+    config composed with ``overrides``. Hydra's own ``--help`` lists the groups by copying its whole
+    config store once per group (about a second per hundred envs); this composes once."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="run"):
+        cfg = compose(config_name="config", overrides=overrides)
+    return "\n".join([usage(), "== Configuration groups ==", list_text(), "", "== Config ==",
+                       OmegaConf.to_yaml(cfg)])
+
+
 def cli(argv: list[str]) -> None:
-    """``--list <group>``, the usage lines before ``--help``, and one line for an unknown option;
+    """``--list [<group>]``, the usage lines before ``--help``, and one line for an unknown option;
     everything else is Hydra's ``main``."""
     if argv[:1] == ["--list"]:
-        group = argv[1] if len(argv) > 1 else ""
-        if group not in GROUPS:
-            print(f"usage: python benchmarks/run.py --list {{{','.join(GROUPS)}}}", file=sys.stderr)
+        if len(argv) == 1:
+            print(list_text())
+            return
+        group = argv[1]
+        if group not in GROUPS or len(argv) > 2:
+            print(f"usage: python benchmarks/run.py --list [{'|'.join(GROUPS)}]", file=sys.stderr)
             raise SystemExit(2)
         print("\n".join(group_options(group)))
         return
+    line = unknown_choice(argv)
+    if line is not None:
+        print(line, file=sys.stderr)
+        raise SystemExit(2)
     if "--help" in argv or "-h" in argv:
-        print(usage(), flush=True)
-    else:
-        line = unknown_choice(argv)
-        if line is not None:
-            print(line, file=sys.stderr)
-            raise SystemExit(2)
-    if not any(a in ("-m", "--multirun") for a in argv) or "--help" in argv or "-h" in argv:
+        print(help_text([a for a in argv if not a.startswith("-")]), end="", flush=True)
+        return
+    if not any(a in ("-m", "--multirun") for a in argv):
         main()
         return
     # a sweep: each job records its outcome; a job's config error fails that job alone
     fd, record = tempfile.mkstemp(prefix="dreamsmooth-sweep-", suffix=".jsonl")
     os.close(fd)
     os.environ[SWEEP_RECORD_ENV] = record
+    parent = light_module("backends/common", "interrupt").SweepParent(record + ".jobs")
     try:
-        main()
+        with parent:  # SIGINT/SIGTERM: every job stops with its checkpoint; this process waits for them
+            main()
     finally:
         failed = sweep_summary(record)
         os.unlink(record)
+    if parent.signal_name is not None:
+        print(f"sweep: stopped by {parent.signal_name}; run the same command again to resume the stopped jobs",
+              file=sys.stderr)
+        raise SystemExit(130)
     if failed:
         raise SystemExit(f"sweep: job(s) {', '.join('#' + str(j.get('num')) for j in failed)} failed (see above)")
 

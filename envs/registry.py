@@ -4,43 +4,31 @@ from __future__ import annotations
 
 import importlib
 
+from . import catalog
+from .catalog import FAMILIES as _FAMILIES
 from .common import EXTRA_HINT, UnknownEnvironmentError, as_env
-
-# family module, and how a name selects it
-_EXACT = {
-    "hand": "hand",
-    "hand-pixel": "hand",
-    "robodesk": "robodesk",
-    "robodesk-pixel": "robodesk",
-    "crafter": "crafter",
-    "earthmoving": "earthmoving",
-    "spike": "spike",
-    "spike-pixel": "spike",
-}
-_PREFIX = {
-    "dmc-": "dmc",
-    "atari-": "atari",
-    "metaworld-": "metaworld",
-}
-# The paper's Table 1 EMA coefficient where it is not the default 0.33 (Earthmoving, DMC).
-_PAPER_EMA_ALPHA = {"hand": 0.3, "robodesk": 0.3, "crafter": 0.3, "atari": 0.3}
-_FAMILIES = ("hand", "robodesk", "crafter", "dmc", "atari", "metaworld", "earthmoving", "spike")
 
 
 def family(name: str) -> str:
+    """The family module that builds environment ``name`` (``dmc`` for ``dmc-walker-walk``).
+
+    An unknown name raises :class:`UnknownEnvironmentError` with the closest registered names:
+    within the family its prefix selects (``dmc-cartpol-swingup``: the closest ``dmc-*`` tasks),
+    otherwise the closest of all and the list of families (:func:`.catalog.suggestion`)."""
     if not isinstance(name, str):
         raise TypeError(f"environment names are strings, got {type(name).__name__}")
-    if name in _EXACT:
-        return _EXACT[name]
-    for prefix, fam in _PREFIX.items():
-        if name.startswith(prefix) and len(name) > len(prefix):
-            return fam
+    fam = catalog.family_of(name)
+    if fam is not None:
+        return fam
     raise UnknownEnvironmentError(
-        f"unknown environment {name!r}. Known: hand, hand-pixel, robodesk, "
-        "robodesk-pixel, crafter, earthmoving, spike, spike-pixel, dmc-<domain>-<task>[-pixel], "
-        "atari-<game>, metaworld-<task>[-pixel]; see dreamsmooth.envs.names(). "
+        f"{catalog.unknown_message(name, _known_names())}; see dreamsmooth.envs.names(). "
         f"(The environments themselves need the optional extra: {EXTRA_HINT})"
     )
+
+
+def _known_names() -> list[str]:
+    listed = catalog.listed_names()
+    return listed if listed is not None else names()
 
 
 def _module(fam: str):
@@ -50,7 +38,10 @@ def _module(fam: str):
 def make(name: str, **options):
     """Builds environment ``name`` as a torchrl ``EnvBase`` (see package docs)."""
     fam = family(name)
-    env = _module(fam).make(name, **options)
+    try:
+        env = _module(fam).make(name, **options)
+    except UnknownEnvironmentError as e:  # a task, game or variant the family does not have
+        raise UnknownEnvironmentError(f"{e}; {catalog.suggestion(name, _known_names())}") from None
     return as_env(env, name, options)
 
 
@@ -80,13 +71,9 @@ def paper_smoothing(name: str, kernel: str) -> dict[str, object]:
     ``ValueError`` names the allowed kernels."""
     from dreamsmooth.kernels import KERNEL_PARAMETERS
 
-    if kernel not in KERNEL_PARAMETERS or kernel == "custom":
-        allowed = ", ".join(k for k in KERNEL_PARAMETERS if k != "custom")
-        raise ValueError(f"kernel: the paper has no settings for {kernel!r}; allowed values: {allowed}")
-    params = dict(KERNEL_PARAMETERS[kernel])
     if kernel == "ema":
-        params["alpha"] = _PAPER_EMA_ALPHA.get(family(name), params["alpha"])
-    return params
+        family(name)  # an unknown name raises UnknownEnvironmentError, with the closest names
+    return catalog.paper_smoothing(name, kernel, KERNEL_PARAMETERS)
 
 
 #: Scripted behaviour policies, by env name (the state observation they read): module, class.
@@ -111,3 +98,13 @@ def names() -> list[str]:
     for fam in _FAMILIES:
         out.extend(_module(fam).names())
     return out
+
+
+def write_names_file(path=catalog.NAMES_FILE) -> None:
+    """Write :func:`names` into ``path`` (``envs/names.json``), the list that
+    :func:`.catalog.listed_names` reads without importing the family modules. Run it after a
+    change to a family module: ``python -c "from dreamsmooth.envs import registry; registry.write_names_file()"``."""
+    import pathlib
+
+    path = pathlib.Path(path)
+    path.write_text(catalog.names_file_text(names(), path.parent))

@@ -356,7 +356,7 @@ def test_cli_submitit_local_sweep_and_resume(tmp_path):
 def test_unknown_group_option_is_one_line_with_the_closest_names():
     line = run_mod.unknown_choice(["algo=dreamer", "env=dmc-walker-wlak", "seed=1"])
     assert "\n" not in line and line.startswith("config error: env=dmc-walker-wlak is not an option")
-    assert "closest: dmc-walker-walk" in line and "python benchmarks/run.py --list env" in line
+    assert "closest dmc-* tasks: dmc-walker-walk" in line and "python benchmarks/run.py --list env" in line
     # sweep lists check every item; known choices and other keys pass
     assert "smooth=gausian" in run_mod.unknown_choice(["-m", "smooth=none,gausian"])
     assert "closest: gaussian" in run_mod.unknown_choice(["smooth=gausian"])
