@@ -142,6 +142,64 @@ class InProcessEnvs:
 def _quiet_worker() -> None:
     # the learner's process handles Ctrl-C (a checkpoint, then it closes the workers)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _tensors_by_value(True)  # for good: this process only runs envs
+
+
+# ---------------------------------------------------------------------- tensors through the pipes
+# torch.multiprocessing makes multiprocessing pickle a tensor by moving its storage to shared
+# memory and handing that over (a socket connection with an authentication handshake, or a
+# named shared-memory file), which costs more than a pixel env's step. The steps' tensors are
+# small: copying their bytes through the pipe is several times cheaper. Workers pickle by value
+# for good; the learner only while it talks to them (WorkerEnvs._call), so that nothing else in
+# its process changes.
+def _untyped_from_bytes(data: bytes):
+    return torch.frombuffer(bytearray(data), dtype=torch.uint8).untyped_storage() if data else torch.UntypedStorage(0)
+
+
+def _storage_bytes(storage) -> bytes:
+    return torch.empty(0, dtype=torch.uint8).set_(storage).numpy().tobytes()
+
+
+def _reduce_untyped(storage):
+    return _untyped_from_bytes, (_storage_bytes(storage),)
+
+
+def _typed_from_bytes(data: bytes, dtype):
+    return torch.TypedStorage(wrap_storage=_untyped_from_bytes(data), dtype=dtype, _internal=True)
+
+
+def _reduce_typed(storage):
+    return _typed_from_bytes, (_storage_bytes(storage._untyped_storage), storage.dtype)
+
+
+@functools.lru_cache(maxsize=1)
+def _torch_reduced_classes(classes: tuple) -> tuple:
+    return tuple(cls for cls in classes if isinstance(cls, type) and (issubclass(cls, torch.Tensor) or (
+        cls.__module__.startswith("torch") and cls.__name__.endswith("Storage"))))
+
+
+def _torch_reduced(reducers: dict) -> tuple:
+    """The tensor and storage classes torch.multiprocessing registered a (shared-memory) reducer for."""
+    return _torch_reduced_classes(tuple(reducers))
+
+
+def _tensors_by_value(on: bool, saved: dict | None = None) -> dict:
+    """Make multiprocessing pickle torch tensors and storages by value (``on``), returning the
+    reducers it had; ``on=False`` puts ``saved`` back."""
+    import torch.multiprocessing  # noqa: F401 - registers torch's reducers first, so they are the ones replaced
+    from multiprocessing.reduction import ForkingPickler
+
+    reducers = ForkingPickler._extra_reducers
+    if not on:
+        reducers.clear()
+        reducers.update(saved or {})
+        return {}
+    before = dict(reducers)
+    for cls in _torch_reduced(reducers):
+        reducers.pop(cls, None)
+    reducers[torch.UntypedStorage] = _reduce_untyped
+    reducers[torch.TypedStorage] = _reduce_typed
+    return before
 
 
 def worker_env(name: str, options: dict, seeds: Sequence[int]):
@@ -242,11 +300,14 @@ class WorkerEnvs:
         return EnvWorkerError(msg)
 
     def _call(self, fn, *args):
-        env = self.env if self.env is not None else self._start()
+        saved = _tensors_by_value(True)
         try:
+            env = self.env if self.env is not None else self._start()
             return fn(env, *args)
         except (RuntimeError, EOFError, OSError) as err:
             raise self._failed(err) from err
+        finally:
+            _tensors_by_value(False, saved)
 
     # ------------------------------------------------------------------ the stepper's interface
     @property
@@ -275,9 +336,9 @@ class WorkerEnvs:
             inp = torch.stack([td.select(*keys, strict=False) for td in tds]).reshape(self.batch_shape)
             return env.step(inp).get("next").reshape(len(tds))
 
-        nxt = self._call(run)
+        nxt = self._call(run)  # received fresh on each step: the envs' views of it are theirs
         for i, td in enumerate(tds):
-            td.set("next", nxt[i].clone())
+            td.set("next", nxt[i])
         return list(tds)
 
     def rand_action(self, i: int, td: TensorDictBase) -> torch.Tensor:
