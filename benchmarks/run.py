@@ -906,6 +906,18 @@ def help_text(overrides: list[str]) -> str:
                        OmegaConf.to_yaml(cfg)])
 
 
+def _interrupt_module():
+    """backends/common/interrupt.py (standard library only) loaded by path, without torch: the
+    sweep's parent only forwards signals to its jobs."""
+    name = "dreamsmooth_sweep_interrupt"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, HERE.parent / "backends" / "common" / "interrupt.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        sys.modules[name] = module
+    return sys.modules[name]
+
+
 def cli(argv: list[str]) -> None:
     """``--list [<group>]``, the usage lines before ``--help``, and one line for an unknown option;
     everything else is Hydra's ``main``."""
@@ -933,7 +945,7 @@ def cli(argv: list[str]) -> None:
     fd, record = tempfile.mkstemp(prefix="dreamsmooth-sweep-", suffix=".jsonl")
     os.close(fd)
     os.environ[SWEEP_RECORD_ENV] = record
-    parent = light_module("backends/common", "interrupt").SweepParent(record + ".jobs")
+    parent = _interrupt_module().SweepParent(record + ".jobs")
     try:
         with parent:  # SIGINT/SIGTERM: every job stops with its checkpoint; this process waits for them
             main()

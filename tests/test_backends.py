@@ -254,7 +254,9 @@ def test_sigint_checkpoints_then_the_run_resumes(tmp_path, algo):
     assert proc.returncode == 130, err[-3000:]
     assert "SIGINT: stopped at agent step" in err and "Traceback" not in err
     step = checkpoint.saved_step(run_dir)
-    assert step is not None and step % SMALL.get(algo, {}).get("collect_chunk", SMALL.get(algo, {}).get("collect_steps", 1)) == 0
+    chunk = SMALL.get(algo, {}).get("collect_chunk", SMALL.get(algo, {}).get("collect_steps", 1))
+    cursor = checkpoint.load(run_dir)["cursor"]  # a stop inside a chunk: the rest of it is collected on resume
+    assert step is not None and (step + cursor["left"]) % chunk == 0 and cursor["size"] in (0, chunk)
     cfg.steps = step + 50
     OmegaConf.save(cfg, tmp_path / "cfg.yaml")
     out = subprocess.run(cmd, env=env, timeout=300, capture_output=True, text=True)

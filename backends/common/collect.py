@@ -115,7 +115,9 @@ class EnvStepper:
         return entry.select(*self.keep, strict=False)
 
     @torch.no_grad()
-    def collect(self, n: int, random_policy: bool) -> tuple[list[TensorDictBase], list[dict]]:
+    def collect(self, n: int, random_policy: bool, should_stop=None) -> tuple[list[TensorDictBase], list[dict]]:
+        """``should_stop()``, if given, is asked after each lockstep step; ``True`` ends the chunk
+        there (fewer than ``n`` steps: count the non-reset entries returned)."""
         entries: list[list[TensorDictBase]] = [[] for _ in range(len(self.envs))]
         finished = []
         for _ in range(n):
@@ -148,4 +150,6 @@ class EnvStepper:
                     self.tds[i] = step_mdp(td, exclude_action=True)
             if self.clock is not None:
                 self.clock.tick(len(self.envs))
+            if should_stop is not None and should_stop():
+                break
         return [torch.stack(e, 0) for e in entries if e], finished

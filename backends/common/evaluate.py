@@ -27,7 +27,7 @@ from torchrl.envs.utils import step_mdp
 
 from dreamsmooth import RewardSmoother
 
-from . import diagnostics, metrics, video
+from . import diagnostics, interrupt, metrics, progress, video
 from .agent import IS_INIT
 from .collect import NEXT_KEYS, observation_batch
 
@@ -45,6 +45,8 @@ def run_episode(env, agent, obs_keys, max_steps: int, extra_keys=(), on_frame=No
     state = agent.initial_state(1)
     steps = []
     for t in range(max_steps):
+        interrupt.raise_if_requested()  # a stop abandons the evaluation (interrupt.py)
+        progress.tick(1)
         is_init = torch.tensor([t == 0])
         action, state = agent.act(observation_batch([td], obs_keys, is_init, agent.device), state, explore=False)
         td.set("action", action[0].to("cpu"))
@@ -115,6 +117,7 @@ def evaluate(env, agent, smoother: RewardSmoother, *, episodes: int, obs_keys, r
             if render is None:
                 raise ValueError("evaluate: video_keys=[video.RENDERED] but the env has no render_rgb()")
             on_frame = lambda: rendered.append(video.to_hwc(np.asarray(render())[None])[0])  # noqa: E731
+        progress.phase("eval", done=i, total=episodes, unit="eval steps")
         ep = run_episode(env, agent, obs_keys, max_steps, extra_keys=task_keys, on_frame=on_frame)
         if i == 0 and video_keys:
             on_video(np.stack(rendered[:video.MAX_FRAMES]) if on_frame is not None

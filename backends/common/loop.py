@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import math
 import pathlib
-import signal
 import time
 import warnings
 from collections import defaultdict
@@ -40,12 +39,12 @@ import numpy as np
 from dreamsmooth import RewardSmoother
 
 from . import env_pool
-from . import checkpoint, demos, guards, metrics, progress, sparse_sampler
+from . import checkpoint, demos, guards, interrupt, metrics, progress, sparse_sampler
 from .agent import LoopClock, check_agent
 from .collect import EnvStepper
 from .config import RunConfig
 from .evaluate import evaluate
-from .replay import (TransitionTracker, load_sampler_state, make_replay, replay_update, sampler_state,
+from .replay import (RESET_KEY, TransitionTracker, load_sampler_state, make_replay, replay_update, sampler_state,
                      stored_entries, written_entries)
 from .replay_log import load_run
 from .run_identity import check_resume, run_identity
@@ -96,33 +95,7 @@ def smoother_settings(smoother: RewardSmoother) -> dict:
     return out
 
 
-class _StopRequest:
-    """SIGINT/SIGTERM set a flag; the loop checkpoints at the next step boundary and stops."""
-
-    def __init__(self):
-        self.signal: int | None = None
-        self._previous = {}
-
-    def __enter__(self):
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
-                self._previous[sig] = signal.signal(sig, self._handle)
-            except ValueError:  # not the main thread (a launcher's worker): no handler
-                pass
-        return self
-
-    def _handle(self, signum, frame):
-        if self.signal is not None:  # a second Ctrl-C: stop now
-            raise KeyboardInterrupt
-        self.signal = signum
-
-    def __exit__(self, *exc):
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-
-
-class Interrupted(KeyboardInterrupt):
-    """Raised by :func:`train` after a SIGINT/SIGTERM, once the checkpoint is written."""
+Interrupted = interrupt.Interrupted  # raised by train() after a SIGINT/SIGTERM, once the checkpoint is written
 
 
 def _mean(rows: list[dict]) -> dict[str, float]:
@@ -184,6 +157,12 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
     evals, ckpts, logs = Every(eval_every), Every(ckpt_every), Every(log_every)
     ratio = Ratio(spec.update_ratio, burst=spec.pretrain_updates)
     counters = {"agent_steps": 0, "updates": 0, "episodes": 0, "wall_time": 0.0}
+    # where the loop is inside one chunk's work (collect -> updates -> logs -> eval -> checkpoint),
+    # checkpointed so that a run stopped in the middle of it goes on from there: ``size``/``left``
+    # agent steps per env of the chunk (``random``: random actions), ``episodes`` it finished,
+    # ``updates`` it owes (``burst``: the pre-training burst), ``tail``/``eval``/``save`` still due
+    cursor = {"size": 0, "left": 0, "random": False, "episodes": [], "updates": 0, "burst": False,
+              "tail": False, "eval": False, "save": False}
     final: dict[str, float] = {}  # the latest evaluation's and episode's metrics, checkpointed
 
     state, replay_log = load_run(run_dir, rb)
@@ -200,6 +179,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
         for obj, key in ((evals, "eval"), (ckpts, "checkpoint"), (logs, "log"), (ratio, "ratio")):
             obj.load_state_dict(state["schedules"][key])
         counters = dict(state["counters"])
+        cursor.update(state.get("cursor", {}))  # checkpoints before the cursor existed: at a chunk's end
         clock.set(counters["agent_steps"], counters["updates"])
         final.update(state.get("final", {}))  # the last evaluation: a finished run started again is not re-evaluated
         checkpoint.restore_rng(state["rng"])
@@ -240,6 +220,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
 
     def save() -> None:
         nonlocal last_save
+        progress.phase("checkpoint", unit="saves")
         counters["wall_time"] = wall()
         agent_state = agent.state_dict()
         guards.check_state(agent_state, run_dir=run_dir)  # run safety: no checkpoint holds a NaN/inf
@@ -248,76 +229,133 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
             "transform": transform.state_dict(), "stepper": stepper.state_dict(),
             "schedules": {"eval": evals.state_dict(), "checkpoint": ckpts.state_dict(),
                           "log": logs.state_dict(), "ratio": ratio.state_dict()},
-            "counters": dict(counters), "rng": checkpoint.rng_state(), "sampler": sampler_state(rb),
+            "counters": dict(counters), "cursor": dict(cursor), "rng": checkpoint.rng_state(), "sampler": sampler_state(rb),
             "smoother": smoother_settings(smoother), "final": dict(final), "identity": run_identity(run)}, buffers={"replay": replay_log})
         replay_log.prune()
         last_save = time.perf_counter()
 
-    def run_eval() -> None:
+    def run_eval() -> bool:
+        """Evaluate at the current step and log it; ``False`` if a stop request abandoned it
+        (nothing logged: the resumed run evaluates at this step again)."""
         nonlocal eval_env, t_log
         if eval_env is None:
             eval_env = wrap(make_env(env_name, env_options, seed + 10_000))
         step = counters["agent_steps"]
-        out = evaluate(eval_env, agent, smoother, episodes=eval_episodes, obs_keys=spec.obs_keys,
-                       run_dir=run_dir, step=step,
-                       sparse_threshold=run.sparse_threshold, video_keys=video_keys,
-                       on_video=lambda frames: logger.log_video(step, VIDEO_KEY, frames))
+        progress.phase("eval", done=0, total=eval_episodes, unit="eval steps")
+        try:
+            out = evaluate(eval_env, agent, smoother, episodes=eval_episodes, obs_keys=spec.obs_keys,
+                           run_dir=run_dir, step=step,
+                           sparse_threshold=run.sparse_threshold, video_keys=video_keys,
+                           on_video=lambda frames: logger.log_video(step, VIDEO_KEY, frames))
+        except interrupt.Stopped:
+            return False
         out.update(step_metrics())
         logger.log(step, out)
         final.update(out)
         t_log = time.perf_counter()  # evaluation time is not training fps
+        return True
 
     guard = guards.UpdateGuard(agent, run_dir)  # run safety: stop at the first non-finite update
+    unsaved = False  # anything happened since the last checkpoint
+
+    chunk_steps = [0]  # agent steps of the collect call in progress
+
+    def collect_step_done() -> bool:  # after each lockstep step of a chunk: progress, and stop?
+        chunk_steps[0] += num_envs
+        progress.tick(num_envs)
+        progress.report(counters["agent_steps"] + chunk_steps[0])
+        return interrupt.requested()
+
     try:
-        with _StopRequest() as stop:
-            while counters["agent_steps"] < total and stop.signal is None:
-                n = min(int(spec.collect_steps), -(-(total - counters["agent_steps"]) // num_envs))
-                random_policy = counters["agent_steps"] < spec.learning_starts
-                chunks, finished = stepper.collect(n, random_policy=random_policy)
-                for chunk in chunks:  # one env's entries each (reset entries make their lengths differ)
-                    written = rb.extend(chunk)
-                    if observe is not None:  # read back only for an agent that observes
-                        observed(written_entries(rb, written))
-                counters["agent_steps"] += n * num_envs
-                clock.set(counters["agent_steps"], counters["updates"])
+        with interrupt.StopRequest():
+            while not interrupt.requested():
+                if cursor["left"] == 0 and ratio.owed == 0 and not any(cursor[k] for k in ("tail", "eval", "save")):
+                    if counters["agent_steps"] >= total:
+                        break
+                    n = min(int(spec.collect_steps), -(-(total - counters["agent_steps"]) // num_envs))
+                    cursor.update(size=n, left=n, random=counters["agent_steps"] < spec.learning_starts, episodes=[],
+                                  updates=0, burst=False)
+                if cursor["left"] > 0:  # collect (the rest of) the chunk; a stop ends it at a step boundary
+                    progress.phase("collect (random actions)" if cursor["random"] else "collect", unit="steps")
+                    chunk_steps[0] = 0
+                    chunks, finished = stepper.collect(cursor["left"], random_policy=cursor["random"],
+                                                       should_stop=collect_step_done)
+                    done = 0
+                    for chunk in chunks:  # one env's entries each (reset entries make their lengths differ)
+                        done += int((~chunk.get(RESET_KEY).reshape(-1)).sum())
+                        written = rb.extend(chunk)
+                        if observe is not None:  # read back only for an agent that observes
+                            observed(written_entries(rb, written))
+                    done //= num_envs  # lockstep: every env stepped as often
+                    counters["agent_steps"] += done * num_envs
+                    cursor["left"] -= done
+                    cursor["episodes"] = list(cursor["episodes"]) + list(finished)
+                    clock.set(counters["agent_steps"], counters["updates"])
+                    unsaved = True
+                    if cursor["left"] > 0:
+                        continue  # stopped inside the chunk: the rest is collected on resume
+                    # the chunk is complete: its updates, as one chunk of its size
+                    if counters["agent_steps"] >= spec.learning_starts and len(rb) >= min_stored:
+                        burst = not ratio.started and ratio.burst > 0
+                        cursor["updates"], cursor["burst"] = ratio(cursor["size"] * num_envs), burst
+                    cursor["tail"] = True
                 step = counters["agent_steps"]
-                if step >= spec.learning_starts and len(rb) >= min_stored:
-                    for _ in range(ratio(n * num_envs)):
+                if ratio.owed > 0:  # the chunk's updates (or the pre-training burst), each a stop point
+                    planned = max(int(cursor["updates"]), ratio.owed)
+                    label = "pre-training burst" if cursor["burst"] else "updates"
+                    progress.phase(label, done=planned - ratio.owed, total=planned, unit="updates")
+                    while ratio.owed > 0 and not interrupt.requested():
                         upd_rows.append(replay_update(rb, spec, guard, agent, device, step))
+                        ratio.paid()
                         counters["updates"] += 1
                         clock.set(counters["agent_steps"], counters["updates"])
-                for ep in finished:
-                    counters["episodes"] += 1
-                    row = {metrics.TRAIN_RETURN: ep["return"], metrics.TRAIN_LENGTH: float(ep["length"])}
-                    if smoother.name != "none":
-                        row[metrics.TRAIN_RETURN_SMOOTHED] = ep["return_smoothed"]
-                    logger.log(step, row)
-                    final.update(row)
-                if logs(step) or step >= total:
-                    now = time.perf_counter()
-                    row = {metrics.TRAIN_PREFIX + k: v for k, v in _mean(upd_rows).items()}
-                    row.update({metrics.TRAIN_PREFIX + k: v for k, v in getattr(agent, "stats", dict)().items()})
-                    if oversample is not None:  # the last batch's share of windows holding a sparse reward
-                        row[metrics.TRAIN_PREFIX + "replay_sparse_fraction"] = rb.sampler.last_sparse_fraction
-                    upd_rows = []
-                    row.update(step_metrics())
-                    row.update({metrics.FPS: (step - steps_log) / max(now - t_log, 1e-9),
-                                metrics.WALL_TIME: wall(), metrics.REPLAY_SIZE: float(len(rb))})
-                    logger.log(step, row)
-                    t_log, steps_log = now, step
-                else:
-                    progress.report(step, {})
-                if evals(step) or (step >= total and final.get(metrics.AGENT_STEPS) != float(step)):
-                    run_eval()
-                if ckpts(step) or step >= total or time.perf_counter() - last_save > ckpt_seconds:
+                        unsaved = True
+                        progress.tick(1, done=planned - ratio.owed)
+                    if ratio.owed > 0:
+                        continue  # stopped inside the burst: the owed updates are in the checkpoint
+                if cursor["tail"]:  # episodes, logs, and what is due at this step
+                    for ep in cursor["episodes"]:
+                        counters["episodes"] += 1
+                        row = {metrics.TRAIN_RETURN: ep["return"], metrics.TRAIN_LENGTH: float(ep["length"])}
+                        if smoother.name != "none":
+                            row[metrics.TRAIN_RETURN_SMOOTHED] = ep["return_smoothed"]
+                        logger.log(step, row)
+                        final.update(row)
+                    cursor["episodes"] = []
+                    if logs(step) or step >= total:
+                        now = time.perf_counter()
+                        row = {metrics.TRAIN_PREFIX + k: v for k, v in _mean(upd_rows).items()}
+                        row.update({metrics.TRAIN_PREFIX + k: v for k, v in getattr(agent, "stats", dict)().items()})
+                        if oversample is not None:  # the last batch's share of windows holding a sparse reward
+                            row[metrics.TRAIN_PREFIX + "replay_sparse_fraction"] = rb.sampler.last_sparse_fraction
+                        upd_rows = []
+                        row.update(step_metrics())
+                        row.update({metrics.FPS: (step - steps_log) / max(now - t_log, 1e-9),
+                                    metrics.WALL_TIME: wall(), metrics.REPLAY_SIZE: float(len(rb))})
+                        logger.log(step, row)
+                        t_log, steps_log = now, step
+                    else:
+                        progress.report(step, {})
+                    cursor["eval"] = bool(evals(step) or (step >= total and final.get(metrics.AGENT_STEPS) != float(step)))
+                    cursor["save"] = bool(ckpts(step) or step >= total or time.perf_counter() - last_save > ckpt_seconds)
+                    cursor["tail"] = False
+                    unsaved = True
+                if cursor["eval"]:
+                    if not run_eval():
+                        continue  # abandoned: the resumed run evaluates at this step
+                    cursor["eval"] = False
+                if cursor["save"]:
+                    cursor["save"] = False
                     save()
-            if stop.signal is not None:
-                save()
-                name = signal.Signals(stop.signal).name
+                    unsaved = False
+            if not interrupt.requested() and counters["agent_steps"] >= total and metrics.EVAL_RETURN not in final:
+                run_eval()  # a resumed run that had already finished
+            if interrupt.requested():
+                if unsaved:
+                    save()
+                name = interrupt.signal_name()
                 raise Interrupted(f"{name}: stopped at agent step {counters['agent_steps']}, checkpoint saved in "
-                                  f"{run_dir}; run the same command again to resume")
-        if counters["agent_steps"] >= total and metrics.EVAL_RETURN not in final:
-            run_eval()  # a resumed run that had already finished
+                                  f"{run_dir}; run the same command again to resume", signal_name=name)
         if counters["updates"] == 0:
             warnings.warn(f"the run ended after {counters['agent_steps']} agent steps without a single update "
                           f"(learning starts at {spec.learning_starts} agent steps and needs {min_stored} stored "
