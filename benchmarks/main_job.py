@@ -139,15 +139,24 @@ def time_breakdown(run_dirs) -> list[str]:
     summaries = [s for s in summaries if "episodes_from" in s]  # runs of older versions record neither
     if not summaries:
         return []
-    collected = [s["seconds"]["data"] for s in summaries if s["episodes_from"] == "collected"]
-    fit = sorted(s["seconds"]["total"] - s["seconds"]["data"] for s in summaries)
+    def phases(key):
+        collected = [s[key]["data"] for s in summaries if s["episodes_from"] == "collected"]
+        fit = sorted(s[key]["total"] - s[key]["data"] for s in summaries)
+        return collected, fit
+
+    collected, fit = phases("seconds")
     waited = max(s["seconds"].get("waiting_for_data", 0.0) for s in summaries)
     lines = [(f"Collecting the episodes: {sum(collected) / 60:.1f} min in {len(collected)} run(s) "
               f"of {len(summaries)}, the others read them from the cache"
               + (f" (waiting up to {waited / 60:.1f} min for the collection)." if waited > 0 else ".")
               if collected else f"Episodes: read from the cache by all {len(summaries)} runs."),
-             f"Training and measuring: {fit[0]:.0f}-{fit[-1]:.0f} s per run (median {np.median(fit):.0f} s).", ""]
-    return lines
+             f"Training and measuring: {fit[0]:.0f}-{fit[-1]:.0f} s per run (median {np.median(fit):.0f} s)."]
+    if all("cpu_seconds" in s for s in summaries):  # what the wall times are on an idle machine
+        collected, fit = phases("cpu_seconds")
+        lines.append("CPU time of the runs' processes: "
+                     + (f"collecting {sum(collected) / 60:.1f} min, " if collected else "")
+                     + f"training and measuring {fit[0]:.0f}-{fit[-1]:.0f} s per run (median {np.median(fit):.0f} s).")
+    return lines + [""]
 
 
 def study_report(out: pathlib.Path, seconds: float | None, command: list[str] | None) -> pathlib.Path:

@@ -23,13 +23,18 @@ config groups ``algo=``, ``env=``, ``smooth=``, ``seed=``):
    the run must have been trained on the study's ``env`` with the same ``env.options`` (its
    checkpoint's identity or its ``config.yaml``), else the study stops before anything is trained
    (:func:`check_source_env`).
-   The last ``heldout`` episodes are held out. ``data_cache=<dir>`` keeps the random episodes
-   there, so that the runs of a sweep collect them once (read back with
+   The last ``heldout`` episodes are held out. ``data_cache=<dir>`` keeps the random or scripted
+   episodes there (:func:`cached_episodes`: one file per env and options, data source, ``data_seed``
+   and ``episodes``), so that the runs of a sweep, and later runs, collect them once: a run that
+   finds them being collected by another waits for it (``waiting for <file> being collected by pid
+   N``) and reads them; a damaged file is collected again. They are read back with
    ``torch.load(weights_only=True)``: a cache file holding anything but the episodes' TensorDicts
-   is refused, nothing in it runs). ``export_demos=<file.pt>`` also writes
-   all ``episodes`` (raw rewards) as a demonstration file for the training loop
-   (``algo.demos=<file.pt>``, :mod:`dreamsmooth.backends.common.demos`), e.g. Hand's planner
-   episodes for MBPO's demonstration pre-training.
+   is refused, nothing in it runs. Collection prints its progress (``collecting <env>: 12/60
+   episodes, 0.21 ep/s (last 10 s), ETA 3:48``), and so does training (``fitting <run>: ...
+   updates``), one whole line at a time, so the lines of parallel runs stay readable.
+   ``export_demos=<file.pt>`` also writes all ``episodes`` (raw rewards) as a demonstration file
+   for the training loop (``algo.demos=<file.pt>``, :mod:`dreamsmooth.backends.common.demos`),
+   e.g. Hand's planner episodes for MBPO's demonstration pre-training.
 3. Training: the training episodes go into the loop's replay
    (:func:`~dreamsmooth.backends.common.replay.make_replay`, the ``smooth`` kernel on its write
    path), then ``updates`` updates through the loop's own update step
@@ -56,7 +61,9 @@ config groups ``algo=``, ``env=``, ``smooth=``, ``seed=``):
 
 Written into the run dir: ``rates.csv`` (columns algo, env, smooth, seed, source, events, rate,
 rate_within_k, false_positive_rate, then reward_mse, event_mse, data, updates), ``results.md``,
-``summary.json``, ``config.yaml`` and ``plots/reward_prediction_rates.png``. With ``measure_at=[n1,n2,...]``
+``summary.json`` (with ``episodes_from``: ``collected`` by this run or ``read``, and the wall
+``seconds`` and this process's ``cpu_seconds`` of the data, updates and total), ``config.yaml`` and
+``plots/reward_prediction_rates.png``. With ``measure_at=[n1,n2,...]``
 the same measurement is also taken after those update counts and written, with the final one, to
 ``rates_by_updates.csv`` and the held-out predictions to ``heldout_rewards_updates<n>.npz`` (the
 random states are restored after each, so the run's final rows are those of a run without it). ``summarize <dir>``
@@ -220,8 +227,9 @@ class ProgressLines:
         if done > self.last_done and (now - self.last_line >= self.every_s or done >= self.total):
             rate, span = self.rate(now, done)
             eta = _clock_time((self.total - done) / rate) if rate > 0 else "?"
-            self.out(f"{self.label}: {done}/{self.total} {self.unit}, {rate:.3g} {self.short}/s "
-                     f"(last {span:.0f} s), ETA {eta}")
+            last = f"{span:.0f}" if span >= 10 else f"{span:.1f}"
+            self.out(f"{self.label}: {done}/{self.total} {self.unit}, {rate:.3g} {self.short}/s (last {last} s), "
+                     f"ETA {eta}")
             self.last_line, self.last_done = now, done
         self.samples.append((now, done))
         # the oldest sample is no reference any more once a later one is older than the window and
@@ -669,7 +677,7 @@ def study(cfg, run_dir) -> list[dict]:
         check_source_env(cfg, cfg.data)  # before anything is built or trained
     harness.apply_paper_smoothing(cfg)  # smooth=ema's alpha: auto -> the paper's value for this env
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     device = configure(str(cfg.get("device", "cpu")), int(cfg.get("threads") or 0))
     seed, data = int(cfg.seed), str(cfg.data)
     name, options = str(cfg.env.name), dict(cfg.env.get("options") or {})
@@ -694,7 +702,7 @@ def study(cfg, run_dir) -> list[dict]:
         path = demos.save(cfg.export_demos, [demos.episode_from_entries(ep, spec.obs_keys) for ep in episodes])
         print(f"reward_prediction: {len(episodes)} episodes written to {path} (for algo.demos=)")
     train_eps, test_eps = episodes[: -int(cfg.heldout)], episodes[-int(cfg.heldout):]
-    t_data = time.perf_counter() - t0
+    t_data, cpu_data = time.perf_counter() - t0, time.process_time() - cpu0
 
     seed_everything(seed)
     train_data = one_stream(train_eps)
@@ -736,7 +744,7 @@ def study(cfg, run_dir) -> list[dict]:
             save_heldout(run_dir / f"heldout_rewards_updates{i + 1}.npz", held_i)
             print(f"{job} after {i + 1} updates ({time.perf_counter() - t1:.0f} s): "
                   + ", ".join(f"{r['source']} rate {_fmt(r['rate'])}" for r in rows_i), flush=True)
-    t_train = time.perf_counter() - t1
+    t_train, cpu_train = time.perf_counter() - t1, time.process_time() - cpu0 - cpu_data
 
     held, rows = measure(int(cfg.updates))
     write_csv(run_dir / "rates.csv", rows)
@@ -755,6 +763,8 @@ def study(cfg, run_dir) -> list[dict]:
         "episodes_from": got["episodes"],  # "collected" here, or "read" (from the cache or a run's replay)
         "seconds": {"data": t_data, "waiting_for_data": got.get("waited_s", 0.0), "updates": t_train,
                     "total": time.perf_counter() - t0},
+        # this process's CPU time: on a loaded machine, what the phases would take on an idle one
+        "cpu_seconds": {"data": cpu_data, "updates": cpu_train, "total": time.process_time() - cpu0},
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (run_dir / "results.md").write_text(run_results_md(rows, summary, cfg))

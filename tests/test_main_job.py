@@ -93,3 +93,27 @@ def test_study_main_job_end_to_end(tmp_path, capfd):
     assert (out / "plots" / "rate_by_updates.png").is_file()
     assert (out / "plots" / "reward_prediction_rates.png").is_file()
     assert json.loads((out / "main_job.json").read_text())["seconds"] > 0
+
+
+def test_time_breakdown_sums_the_collection_and_spans_the_fitting(tmp_path):
+    """Three runs: one collected the episodes (240 s of its 290), one waited 200 s for them, one read
+    them; training and measuring = total - data per run: 50, 40, 45 s."""
+    runs = [("collected", 240.0, 0.0, 290.0, 230.0, 275.0), ("read", 201.0, 200.0, 241.0, 1.0, 39.0),
+            ("read", 1.0, 0.0, 46.0, 1.0, 42.0)]
+    dirs = []
+    for i, (source, data, waited, total, cpu_data, cpu_total) in enumerate(runs):
+        d = tmp_path / str(i)
+        d.mkdir()
+        (d / "summary.json").write_text(json.dumps({
+            "episodes_from": source, "seconds": {"data": data, "waiting_for_data": waited, "total": total},
+            "cpu_seconds": {"data": cpu_data, "total": cpu_total}}))
+        dirs.append(d)
+    assert main_job.time_breakdown(dirs) == [
+        "Collecting the episodes: 4.0 min in 1 run(s) of 3, the others read them from the cache "
+        "(waiting up to 3.3 min for the collection).",
+        "Training and measuring: 40-50 s per run (median 45 s).",
+        "CPU time of the runs' processes: collecting 3.8 min, training and measuring 38-45 s per run (median 41 s).",
+        ""]
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "summary.json").write_text(json.dumps({"seconds": {"data": 1.0, "total": 2.0}}))
+    assert main_job.time_breakdown([tmp_path / "old"]) == []  # a run of an older version records no source
