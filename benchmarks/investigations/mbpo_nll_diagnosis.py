@@ -55,10 +55,9 @@ def run(variant: str, train, test) -> None:
     m = GaussianEnsemble(x.shape[1], y.shape[1], ensemble_size=7, num_elites=5, hidden=64, layers=4, lr=1e-3,
                          weight_decay=(2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4), nll_beta=beta)
     if variant == "mse":
-        def mse_loss(xn, yn):
+        def mse_loss(xn, yn):  # the weight decay is the optimiser's, as for the NLL
             mean, _ = m._forward_normalised(xn)
-            decay = sum(d * 0.5 * (layer.weight ** 2).sum() for d, layer in zip(m.weight_decay, m.layers))
-            return ((mean - yn) ** 2).mean(dim=(1, 2)).sum() + decay
+            return ((mean - yn) ** 2).mean(dim=(1, 2)).sum()
         m.loss = mse_loss
     if variant == "inputonly":
         standardise = m.set_normaliser

@@ -27,7 +27,11 @@ imports beside this project's torch without changing it when installed into a fo
     PYTHONPATH=<dir> python benchmarks/speed/mbpo_vs_mbrl.py --iters 10 --warmup 3 --repeats 5 --json out.json
 
 Without it only our numbers are printed, with the reason. ``--threads`` (default ``1 2``): the torch
-thread counts measured, each with both sides.
+thread counts measured, each with both sides. Besides the wall clock (``*_ms``) each row has the
+process CPU time per call (``*_cpu_ms``): on a machine shared with other jobs the wall clock also
+counts the time the process waits for a core, the same absolute time on both sides, which pulls the
+ratio towards 1; at 1 thread the CPU time leaves that wait out (at 2 threads it sums both threads,
+their spin-waits included).
 """
 
 from __future__ import annotations
@@ -118,24 +122,27 @@ def mbrl_sac_step(obs_dim, act_dim, width):
     return lambda: sac.update_parameters(buf, SAC_BATCH, next(count))
 
 
-def measure(fns: dict, iters: int, warmup: int, repeats: int) -> dict[str, float]:
-    """Median over ``repeats`` rounds of each of ``fns``' mean ms per call; within a round the
-    sides alternate call by call (the order flipping every round), so that drift in the machine's
-    load hits both alike."""
+def measure(fns: dict, iters: int, warmup: int, repeats: int) -> tuple[dict[str, float], dict[str, float]]:
+    """Median over ``repeats`` rounds of each of ``fns``' mean ms per call, wall clock and process
+    CPU time; within a round the sides alternate call by call (the order flipping every round), so
+    that drift in the machine's load hits both alike."""
     for fn in fns.values():
         timed(fn, warmup)
-    times = {k: [] for k in fns}
     names = list(fns)
+    wall, cpu = {k: [] for k in names}, {k: [] for k in names}
     for r in range(repeats):
-        total = dict.fromkeys(names, 0.0)
+        w, c = dict.fromkeys(names, 0.0), dict.fromkeys(names, 0.0)
         for _ in range(iters):
             for k in (names if r % 2 == 0 else names[::-1]):
-                t = time.perf_counter()
+                t, tc = time.perf_counter(), time.process_time()
                 fns[k]()
-                total[k] += time.perf_counter() - t
+                w[k] += time.perf_counter() - t
+                c[k] += time.process_time() - tc
         for k in names:
-            times[k].append(total[k] / iters)
-    return {k: 1e3 * statistics.median(v) for k, v in times.items()}
+            wall[k].append(w[k] / iters)
+            cpu[k].append(c[k] / iters)
+    med = lambda d: {k: 1e3 * statistics.median(v) for k, v in d.items()}  # noqa: E731
+    return med(wall), med(cpu)
 
 
 def main() -> None:
@@ -152,7 +159,8 @@ def main() -> None:
     except ImportError as e:
         have_mbrl, why = False, f"mbrl-lib not importable ({e})"
     rows = []
-    print("| config | what | threads | ours ms | mbrl-lib ms | mbrl-lib / ours |\n|---|---|---|---|---|---|")
+    print("| config | what | threads | ours ms | mbrl-lib ms | mbrl-lib / ours | ratio, CPU time |\n"
+          "|---|---|---|---|---|---|---|")
     for threads in a.threads:
         torch.set_num_threads(threads)
         for name, (obs, act, sac_w, model_w) in CONFIGS.items():
@@ -162,13 +170,15 @@ def main() -> None:
                 fns = {"ours": ours(obs, act, width)}
                 if have_mbrl:
                     fns["mbrl-lib"] = theirs(obs, act, width)
-                med = measure(fns, a.iters, a.warmup, a.repeats)
+                wall, cpu = measure(fns, a.iters, a.warmup, a.repeats)
                 rows.append({"config": name, "what": what, "threads": threads,
-                             **{f"{k}_ms": v for k, v in med.items()}})
-                ratio = f"{med['mbrl-lib'] / med['ours']:.2f}" if have_mbrl else "-"
-                print(f"| {name} | {what} | {threads} | {med['ours']:.2f} | {med.get('mbrl-lib', float('nan')):.2f} "
-                      f"| {ratio} |", flush=True)
-    print(f"(ms per call, median of {a.repeats} x {a.iters}; torch {torch.__version__}; {why})")
+                             **{f"{k}_ms": v for k, v in wall.items()}, **{f"{k}_cpu_ms": v for k, v in cpu.items()}})
+                ratio = f"{wall['mbrl-lib'] / wall['ours']:.2f}" if have_mbrl else "-"
+                cpu_ratio = f"{cpu['mbrl-lib'] / cpu['ours']:.2f}" if have_mbrl else "-"
+                print(f"| {name} | {what} | {threads} | {wall['ours']:.2f} | {wall.get('mbrl-lib', float('nan')):.2f} "
+                      f"| {ratio} | {cpu_ratio} |", flush=True)
+    print(f"(ms per call, wall clock, median of {a.repeats} x {a.iters}; CPU time: the process's, all its threads; "
+          f"torch {torch.__version__}; {why})")
     if a.json:
         with open(a.json, "w") as f:
             json.dump({"rows": rows, "threads": a.threads, "iters": a.iters, "warmup": a.warmup,
