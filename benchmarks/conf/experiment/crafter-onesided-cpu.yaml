@@ -6,6 +6,12 @@ defaults:
   - crafter-onesided
   - _self_
 
+# what benchmarks/plot.py writes on this config's figures: the paper's figure and settings not from the
+# paper (inherited from crafter-onesided.yaml), and this variant's CPU size
+figure:
+  config: crafter-onesided-cpu
+  cpu_size: "the tiny preset, 3000 agent steps, 2 seeds"
+
 algo:
   preset: tiny
 steps: 3000

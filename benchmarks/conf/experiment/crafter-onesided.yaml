@@ -9,6 +9,17 @@ defaults:
   - override /smooth: uniform
   - _self_
 
+# The paper's figure and the settings not from the paper (differing from it, or not given by it):
+# benchmarks/plot.py writes them on every figure drawn from this config's runs.
+figure:
+  config: crafter-onesided
+  paper: "Fig. 19"
+  # y-axes: train/score (the benchmark's score: over all training episodes so far), eval/score (greedy evaluation episodes)
+  metrics: [train/score, eval/score]
+  not_from_paper:
+    - "budget 6M env frames (as Fig. 8d; not stated for this figure)"
+    - "the evaluation schedule (eval_every, eval_episodes; the paper does not state its own)"
+
 algo:
   preset: paper
 smooth:

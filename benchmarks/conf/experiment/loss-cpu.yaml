@@ -6,6 +6,12 @@ defaults:
   - loss
   - _self_
 
+# what benchmarks/plot.py writes on this config's figures: the paper's figure and settings not from the
+# paper (inherited from loss.yaml), and this variant's CPU size
+figure:
+  config: loss-cpu
+  cpu_size: "the tiny preset, RoboDesk from states, 3000 agent steps, 1 seed"
+
 env:
   name: robodesk
 algo:

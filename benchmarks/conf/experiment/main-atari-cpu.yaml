@@ -6,6 +6,12 @@ defaults:
   - main-atari
   - _self_
 
+# what benchmarks/plot.py writes on this config's figures: the paper's figure and settings not from the
+# paper (inherited from main-atari.yaml), and this variant's CPU size
+figure:
+  config: main-atari-cpu
+  cpu_size: "the tiny preset, 2 of the 6 games (pong, breakout), 2000 agent steps, 2 evaluation episodes, 1 seed"
+
 algo:
   preset: tiny
 steps: 2000

@@ -13,6 +13,15 @@ defaults:
   - override /smooth: gaussian
   - _self_
 
+# The paper's figure and the settings not from the paper (differing from it, or not given by it):
+# benchmarks/plot.py writes them on every figure drawn from this config's runs.
+figure:
+  config: main-atari
+  paper: "Figs. 8f (mean over games) and 17 (per game)"
+  not_from_paper:
+    - "the 6 Atari games (the paper names none)"
+    - "the aggregate's normalisation: human-normalised score (the Atari 100k literature's random and human scores), mean +- std over games"
+
 algo:
   preset: paper
 smooth:

@@ -6,6 +6,12 @@ defaults:
   - main-crafter
   - _self_
 
+# what benchmarks/plot.py writes on this config's figures: the paper's figure and settings not from the
+# paper (inherited from main-crafter.yaml), and this variant's CPU size
+figure:
+  config: main-crafter-cpu
+  cpu_size: "the tiny preset, Crafter (pixels, its only observation), 3000 agent steps, 2 seeds"
+
 algo:
   preset: tiny
 steps: 3000

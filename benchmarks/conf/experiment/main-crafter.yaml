@@ -12,6 +12,17 @@ defaults:
   - override /smooth: gaussian
   - _self_
 
+# The paper's figure and the settings not from the paper (differing from it, or not given by it):
+# benchmarks/plot.py writes them on every figure drawn from this config's runs.
+figure:
+  config: main-crafter
+  paper: "Fig. 8d"
+  # y-axes: train/score (the benchmark's score: over all training episodes so far), eval/score (greedy evaluation episodes)
+  metrics: [train/score, eval/score]
+  not_from_paper:
+    - "budget 6M env frames (the figure's x-axis; not stated in the text)"
+    - "the evaluation schedule (eval_every, eval_episodes; the paper does not state its own)"
+
 algo:
   preset: paper
 smooth:

@@ -6,6 +6,12 @@ defaults:
   - main-dmc
   - _self_
 
+# what benchmarks/plot.py writes on this config's figures: the paper's figure and settings not from the
+# paper (inherited from main-dmc.yaml), and this variant's CPU size
+figure:
+  config: main-dmc-cpu
+  cpu_size: "the tiny preset, 2 of the 7 tasks (cartpole-swingup_sparse, cheetah-run) from states, 4000 agent steps, 1 seed"
+
 algo:
   preset: tiny
 steps: 4000

@@ -13,6 +13,17 @@ defaults:
   - override /smooth: gaussian
   - _self_
 
+# The paper's figure and the settings not from the paper (differing from it, or not given by it):
+# benchmarks/plot.py writes them on every figure drawn from this config's runs.
+figure:
+  config: main-dmc
+  paper: "Figs. 8e (mean over tasks) and 17 (per task)"
+  not_from_paper:
+    - "the 7 DMC tasks (dreamsmooth.envs.dmc.PAPER_TASKS: the paper names none)"
+    - "budget 1M env frames (DreamerV3's DMC budget; not stated in the paper)"
+    - "the aggregate's normalisation: return / 1000, mean +- std over tasks"
+    - "the evaluation schedule (eval_every, eval_episodes; the paper does not state its own)"
+
 algo:
   preset: paper
 smooth:

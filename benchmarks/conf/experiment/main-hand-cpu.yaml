@@ -6,6 +6,12 @@ defaults:
   - main-hand
   - _self_
 
+# what benchmarks/plot.py writes on this config's figures: the paper's figure and settings not from the
+# paper (inherited from main-hand.yaml), and this variant's CPU size
+figure:
+  config: main-hand-cpu
+  cpu_size: "the tiny preset, Hand from states (hand), 3000 agent steps, 2 seeds"
+
 env:
   name: hand
 algo:

@@ -12,6 +12,15 @@ defaults:
   - override /smooth: gaussian
   - _self_
 
+# The paper's figure and the settings not from the paper (differing from it, or not given by it):
+# benchmarks/plot.py writes them on every figure drawn from this config's runs.
+figure:
+  config: main-hand
+  paper: "Fig. 8b; per-goal success as Fig. 3 shows it for RoboDesk"
+  not_from_paper:
+    - "the per-goal success panels (the paper's Fig. 3 shows RoboDesk and Earthmoving only)"
+    - "the evaluation schedule (eval_every, eval_episodes; the paper does not state its own)"
+
 algo:
   preset: paper
 smooth:

@@ -6,6 +6,12 @@ defaults:
   - main-robodesk
   - _self_
 
+# what benchmarks/plot.py writes on this config's figures: the paper's figure and settings not from the
+# paper (inherited from main-robodesk.yaml), and this variant's CPU size
+figure:
+  config: main-robodesk-cpu
+  cpu_size: "the tiny preset, RoboDesk from states (robodesk: the pixel renderer is the cost), 3000 agent steps, 2 seeds"
+
 env:
   name: robodesk
 algo:

@@ -6,6 +6,12 @@ defaults:
   - mbpo-dmc
   - _self_
 
+# what benchmarks/plot.py writes on this config's figures: the paper's figure and settings not from the
+# paper (inherited from mbpo-dmc.yaml), and this variant's CPU size
+figure:
+  config: mbpo-dmc-cpu
+  cpu_size: "the tiny preset, 2 of the 4 tasks (reacher-easy, cartpole-swingup), 4000 agent steps, 1 seed"
+
 algo:
   preset: tiny
 steps: 4000

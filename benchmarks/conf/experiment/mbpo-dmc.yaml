@@ -10,6 +10,17 @@ defaults:
   - override /smooth: gaussian
   - _self_
 
+# The paper's figure and the settings not from the paper (differing from it, or not given by it):
+# benchmarks/plot.py writes them on every figure drawn from this config's runs.
+figure:
+  config: mbpo-dmc
+  paper: "Fig. 18 (DMC panels)"
+  not_from_paper:
+    - "budget 250k agent steps = 500k env frames (the MBPO budget is not stated)"
+    - "action repeat 2 (not given for MBPO)"
+    - "Table 3's sizes read as SAC width 256 (layer size) and model width 200 (prediction head size)"
+    - "the evaluation schedule (eval_every, eval_episodes; the paper does not state its own)"
+
 algo:
   preset: paper
 smooth:

@@ -10,6 +10,12 @@ defaults:
   - mbpo-hand
   - _self_
 
+# what benchmarks/plot.py writes on this config's figures: the paper's figure and settings not from the
+# paper (inherited from mbpo-hand.yaml), and this variant's CPU size
+figure:
+  config: mbpo-hand-cpu
+  cpu_size: "the tiny preset, Hand from states, no demonstrations by default, 3000 agent steps, 2 seeds"
+
 algo:
   preset: tiny
   demos: null

@@ -10,6 +10,12 @@ defaults:
   - mbpo-robodesk
   - _self_
 
+# what benchmarks/plot.py writes on this config's figures: the paper's figure and settings not from the
+# paper (inherited from mbpo-robodesk.yaml), and this variant's CPU size
+figure:
+  config: mbpo-robodesk-cpu
+  cpu_size: "the tiny preset, Robodesk from states, no demonstrations by default, 3000 agent steps, 2 seeds"
+
 algo:
   preset: tiny
   demos: null

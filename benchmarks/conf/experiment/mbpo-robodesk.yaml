@@ -14,6 +14,16 @@ defaults:
   - override /smooth: gaussian
   - _self_
 
+# The paper's figure and the settings not from the paper (differing from it, or not given by it):
+# benchmarks/plot.py writes them on every figure drawn from this config's runs.
+figure:
+  config: mbpo-robodesk
+  paper: "Fig. 18 (RoboDesk)"
+  not_from_paper:
+    - "budget 500k agent steps (the MBPO budget is not stated)"
+    - "Table 3's sizes read as SAC width 512 (layer size) and model width 400 (prediction head size)"
+    - "the evaluation schedule (eval_every, eval_episodes; the paper does not state its own)"
+
 algo:
   preset: paper
   demos: demos/robodesk.pt          # what step 2 writes (a .pt of episodes with state observations, or a run dir)

@@ -6,6 +6,12 @@ defaults:
   - oversample
   - _self_
 
+# what benchmarks/plot.py writes on this config's figures: the paper's figure and settings not from the
+# paper (inherited from oversample.yaml), and this variant's CPU size
+figure:
+  config: oversample-cpu
+  cpu_size: "the tiny preset, RoboDesk from states, 3000 agent steps, 2 seeds"
+
 env:
   name: robodesk
 algo:

@@ -11,6 +11,15 @@ defaults:
   - override /smooth: none
   - _self_
 
+# The paper's figure and the settings not from the paper (differing from it, or not given by it):
+# benchmarks/plot.py writes them on every figure drawn from this config's runs.
+figure:
+  config: oversample
+  paper: "Fig. 10"
+  not_from_paper:
+    - "the Gaussian + oversampling row (an extra row)"
+    - "the evaluation schedule (eval_every, eval_episodes; the paper does not state its own)"
+
 algo:
   preset: paper
 smooth:

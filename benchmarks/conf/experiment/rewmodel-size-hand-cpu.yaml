@@ -7,6 +7,12 @@ defaults:
   - override /reward_head: 1x128
   - _self_
 
+# what benchmarks/plot.py writes on this config's figures: the paper's figure and settings not from the
+# paper (inherited from rewmodel-size-hand.yaml), and this variant's CPU size
+figure:
+  config: rewmodel-size-hand-cpu
+  cpu_size: "the tiny preset, Hand from states, reward heads 1x128 (tiny's own), 2x256, 3x384, 3000 agent steps, 1 seed"
+
 env:
   name: hand
 algo:

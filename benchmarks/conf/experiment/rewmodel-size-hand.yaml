@@ -11,6 +11,15 @@ defaults:
   - override /smooth: none
   - _self_
 
+# The paper's figure and the settings not from the paper (differing from it, or not given by it):
+# benchmarks/plot.py writes them on every figure drawn from this config's runs.
+figure:
+  config: rewmodel-size-hand
+  paper: "Fig. 11 (Hand)"
+  not_from_paper:
+    - "the DreamSmooth rows at each reward-head size (extra rows)"
+    - "the evaluation schedule (eval_every, eval_episodes; the paper does not state its own)"
+
 algo:
   preset: paper
 smooth:

@@ -7,6 +7,12 @@ defaults:
   - override /reward_head: 1x128
   - _self_
 
+# what benchmarks/plot.py writes on this config's figures: the paper's figure and settings not from the
+# paper (inherited from rewmodel-size-robodesk.yaml), and this variant's CPU size
+figure:
+  config: rewmodel-size-robodesk-cpu
+  cpu_size: "the tiny preset, Robodesk from states, reward heads 1x128 (tiny's own), 2x256, 3x384, 3000 agent steps, 1 seed"
+
 env:
   name: robodesk
 algo:

@@ -11,6 +11,15 @@ defaults:
   - override /smooth: ema
   - _self_
 
+# The paper's figure and the settings not from the paper (differing from it, or not given by it):
+# benchmarks/plot.py writes them on every figure drawn from this config's runs.
+figure:
+  config: sweep-alpha-robodesk
+  paper: "Fig. 13 (alpha, RoboDesk)"
+  not_from_paper:
+    - "the swept values alpha 0.1, 0.2, 0.3, 0.5, 0.7 (the paper gives them only in its figure)"
+    - "the evaluation schedule (eval_every, eval_episodes; the paper does not state its own)"
+
 algo:
   preset: paper
 smooth:

@@ -6,6 +6,12 @@ defaults:
   - sweep-delta-hand
   - _self_
 
+# what benchmarks/plot.py writes on this config's figures: the paper's figure and settings not from the
+# paper (inherited from sweep-delta-hand.yaml), and this variant's CPU size
+figure:
+  config: sweep-delta-hand-cpu
+  cpu_size: "the tiny preset, Hand from states, 3000 agent steps, 1 seed"
+
 env:
   name: hand
 algo:

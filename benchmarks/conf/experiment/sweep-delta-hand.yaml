@@ -11,6 +11,15 @@ defaults:
   - override /smooth: uniform
   - _self_
 
+# The paper's figure and the settings not from the paper (differing from it, or not given by it):
+# benchmarks/plot.py writes them on every figure drawn from this config's runs.
+figure:
+  config: sweep-delta-hand
+  paper: "Fig. 13 (delta, Hand)"
+  not_from_paper:
+    - "the swept values delta 3, 5, 9, 13, 17 (the paper gives them only in its figure)"
+    - "the evaluation schedule (eval_every, eval_episodes; the paper does not state its own)"
+
 algo:
   preset: paper
 smooth:

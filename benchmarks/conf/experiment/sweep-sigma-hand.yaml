@@ -11,6 +11,15 @@ defaults:
   - override /smooth: gaussian
   - _self_
 
+# The paper's figure and the settings not from the paper (differing from it, or not given by it):
+# benchmarks/plot.py writes them on every figure drawn from this config's runs.
+figure:
+  config: sweep-sigma-hand
+  paper: "Fig. 13 (sigma, Hand)"
+  not_from_paper:
+    - "the swept values sigma 1, 2, 3, 5, 7 (the paper gives them only in its figure)"
+    - "the evaluation schedule (eval_every, eval_episodes; the paper does not state its own)"
+
 algo:
   preset: paper
 smooth:

@@ -6,6 +6,12 @@ defaults:
   - sweep-sigma-robodesk
   - _self_
 
+# what benchmarks/plot.py writes on this config's figures: the paper's figure and settings not from the
+# paper (inherited from sweep-sigma-robodesk.yaml), and this variant's CPU size
+figure:
+  config: sweep-sigma-robodesk-cpu
+  cpu_size: "the tiny preset, Robodesk from states, 3000 agent steps, 1 seed"
+
 env:
   name: robodesk
 algo:

@@ -10,6 +10,14 @@ defaults:
   - override /smooth: gaussian
   - _self_
 
+# The paper's figure and the settings not from the paper (differing from it, or not given by it):
+# benchmarks/plot.py writes them on every figure drawn from this config's runs.
+figure:
+  config: tdmpc-hand-pixel
+  paper: "Fig. 9a"
+  not_from_paper:
+    - "the evaluation schedule (eval_every, eval_episodes; the paper does not state its own)"
+
 algo:
   preset: paper
 smooth:

@@ -6,6 +6,12 @@ defaults:
   - tdmpc-hand-state
   - _self_
 
+# what benchmarks/plot.py writes on this config's figures: the paper's figure and settings not from the
+# paper (inherited from tdmpc-hand-state.yaml), and this variant's CPU size
+figure:
+  config: tdmpc-hand-state-cpu
+  cpu_size: "the tiny preset, Hand, 3000 agent steps, 2 seeds"
+
 algo:
   preset: tiny
 steps: 3000
