@@ -775,7 +775,14 @@ def main(cfg: DictConfig) -> dict[str, float] | None:
         if sweep:  # the launcher's worker returns; the parent reports every job
             record_job(run_dir, "stopped", str(e) or "interrupted (no checkpoint written)")
             return None
-        raise SystemExit(130) from None
+        # everything is written and closed: run the exit handlers (multiprocessing's release its
+        # semaphores, logging flushes) and exit, skipping the interpreter's teardown of
+        # torch/MuJoCo (seconds), so that Ctrl-C ends the process within seconds
+        import atexit
+
+        atexit._run_exitfuncs()
+        sys.stdout.flush(), sys.stderr.flush()
+        os._exit(130)
     except Exception as e:
         if sweep:
             record_job(run_dir, "failed", f"{type(e).__name__}: {e}")

@@ -311,7 +311,7 @@ def test_sigint_on_a_sweep_stops_every_job_with_its_checkpoint(tmp_path):
     parent waits for them and exits 130, and nothing leaks."""
     sweep = tmp_path / "sweep"
     cmd = [sys.executable, os.path.join(BENCH, "run.py"), "-m", *TINY_TDMPC, "progress=true", "steps=400", "eval_every=10000",
-           "seed=0,1", f"hydra.sweep.dir={sweep}", "hydra.launcher.n_jobs=2"]
+           "seed=0,1", f"hydra.sweep.dir={sweep}", "hydra.sweep.subdir=job${hydra.job.num}", "hydra.launcher.n_jobs=2"]
     proc = subprocess.Popen(cmd, env={**os.environ, "OMP_NUM_THREADS": "1"}, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:

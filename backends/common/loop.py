@@ -351,7 +351,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
             if not interrupt.requested() and counters["agent_steps"] >= total and metrics.EVAL_RETURN not in final:
                 run_eval()  # a resumed run that had already finished
             if interrupt.requested():
-                if unsaved:
+                if unsaved or not checkpoint.exists(run_dir):  # a stop before the first step: a checkpoint too
                     save()
                 name = interrupt.signal_name()
                 raise Interrupted(f"{name}: stopped at agent step {counters['agent_steps']}, checkpoint saved in "
