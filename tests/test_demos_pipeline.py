@@ -201,3 +201,13 @@ def test_the_teacher_command_composes_and_records_state():
     job = OmegaConf.masked_copy(cfg, [k for k in cfg if k != "hydra"])
     run_mod.validate(job, build_env=False)
     assert RunConfig.from_config(job).env.record_state is True
+
+
+def test_a_recording_run_is_resumed_only_with_record_state(teacher):
+    from dreamsmooth.backends.common import checkpoint
+    from dreamsmooth.backends.common.run_identity import RunIdentityError, check_resume
+
+    state = checkpoint.load(teacher)
+    check_resume(state, cfg_of("tdmpc", "spike-pixel", TEACHER_STEPS, record_state=True), teacher)
+    with pytest.raises(RunIdentityError, match=r"env.record_state: True \(its checkpoint\) vs None \(this run\)"):
+        check_resume(state, cfg_of("tdmpc", "spike-pixel", TEACHER_STEPS), teacher)

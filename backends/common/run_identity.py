@@ -3,7 +3,7 @@ checkpoint is only ever resumed by the run that wrote it.
 
 The identity (:func:`run_identity`) is a flat dict of the keys a resumed run must share with the
 run that wrote the checkpoint: ``algo.name``, ``algo.preset``, ``env.name``, ``env.options`` (the
-whole mapping), every ``smooth.*`` key, ``seed`` and the ``replay.*`` settings (absent ones at
+whole mapping), ``env.record_state`` (where true), every ``smooth.*`` key, ``seed`` and the ``replay.*`` settings (absent ones at
 their defaults). The training loop stores it in every checkpoint (``state["identity"]``) and
 :func:`check_resume` compares it with the resuming run's config before any state is loaded: a
 difference raises :class:`RunIdentityError` naming each differing key with both values, and for a
@@ -49,6 +49,8 @@ def run_identity(cfg) -> dict:
     out = {"algo.name": algo.get("name"), "algo.preset": algo.get("preset"),
            "env.name": env.get("name"), "env.options": dict(env.get("options") or {}),
            "seed": int(cfg_get(cfg, "seed", 0))}
+    if env.get("record_state"):  # only when set: the identity of every other run is as before (record_state.py)
+        out["env.record_state"] = True
     out.update({f"smooth.{k}": v for k, v in sorted(smooth.items())})
     out.update({f"replay.{k}": v for k, v in sorted(replay.items())})
     return out
