@@ -30,15 +30,19 @@ from dreamsmooth import RewardSmoother
 from . import diagnostics, interrupt, metrics, progress, video
 from .agent import IS_INIT
 from .collect import NEXT_KEYS, observation_batch
+from .record_state import STATE_KEY
 
 
 @torch.no_grad()
 def run_episode(env, agent, obs_keys, max_steps: int, extra_keys=(), on_frame=None) -> TensorDictBase:
     """One greedy episode ``[T]`` in the replay's layout (observations, ``is_init``, ``action``,
     ``next``); ``extra_keys``: further ``("next", key)`` entries to keep (a task metric's);
-    ``on_frame()``, if given, is called after the reset and after each step (video frames)."""
+    ``on_frame()``, if given, is called after the reset and after each step (video frames). A
+    recorded state (``env.record_state``, :mod:`.record_state`) is kept as ``state`` and
+    ``("next", "state")``."""
     next_keys = [*NEXT_KEYS, *[k for k in extra_keys if k not in NEXT_KEYS]]
-    keep = [*obs_keys, "action", IS_INIT, *[("next", k) for k in obs_keys], *[("next", k) for k in next_keys]]
+    keep = [*obs_keys, STATE_KEY, "action", IS_INIT, *[("next", k) for k in obs_keys],
+            *[("next", k) for k in next_keys]]
     td = env.reset()
     if on_frame is not None:
         on_frame()
