@@ -33,10 +33,12 @@ from dreamsmooth import RewardSmoother
 
 from .agent import IS_INIT, LoopClock
 from .env_pool import InProcessEnvs
+from .record_state import STATE_KEY
 from .replay import EPISODE_KEY, RESET_ID_OFFSET, RESET_KEY, STEP_KEY, STREAM_KEY, TRAJ_KEY
 
-#: ``("next", k)`` entries stored for every step besides the observations.
-NEXT_KEYS = ("reward", "done", "terminated", "truncated", "reward_source")
+#: ``("next", k)`` entries stored for every step besides the observations (``STATE_KEY``: where the
+#: env records its state, env.record_state, record_state.py).
+NEXT_KEYS = ("reward", "done", "terminated", "truncated", "reward_source", STATE_KEY)
 
 
 def observation_batch(tds: list[TensorDictBase], obs_keys, is_init: torch.Tensor, device) -> TensorDict:
@@ -107,6 +109,8 @@ class EnvStepper:
                 nxt.set(k, torch.ones_like(nxt.get(k)))
         for k in self.obs_keys:
             nxt.set(k, td.get(k))
+        if STATE_KEY in td.keys():  # env.record_state: the reset state too
+            nxt.set(STATE_KEY, td.get(STATE_KEY))
         if "reward_source" in env.observation_spec.keys():
             nxt.set("reward_source", env.observation_spec["reward_source"].zero())
         entry = TensorDict({"action": env.full_action_spec[env.action_key].zero(), IS_INIT: _flag(False),

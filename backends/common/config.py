@@ -58,13 +58,19 @@ RESUME_MODES = ("auto", "restart")
 @dataclass(frozen=True)
 class EnvConfig:
     """``env``: a :func:`dreamsmooth.envs.make` name (or ``py:<module>:<factory>`` / ``gym:<id>``,
-    :func:`.loop.make_env`) and its keyword options.
+    :func:`.loop.make_env`) and its keyword options. ``record_state``: also store the env's state
+    vector, unseen by the agent (:mod:`.record_state`; pixel envs with a state vector).
     ``workers``: the worker processes the training envs step in (:mod:`.env_pool`): ``0`` in this
     process, ``N`` (dividing ``algo.num_envs``), or ``"auto"``; the stored steps do not depend on it."""
 
     name: str
     options: dict = field(default_factory=dict)
+    record_state: bool = False
     workers: int | str = 0
+
+    def make_options(self) -> dict:
+        """The options :func:`.loop.make_env` takes: ``options`` plus ``record_state`` when set."""
+        return {**self.options, "record_state": True} if self.record_state else dict(self.options)
 
 
 @dataclass(frozen=True)
@@ -153,12 +159,15 @@ class RunConfig:
             env = {"name": env}
         if not isinstance(env, Mapping) or not isinstance(env.get("name"), str) or not env.get("name"):
             raise ValueError(f"env.name: expected an environment name (a string), got {env!r}")
-        unknown = sorted(set(env) - {"name", "options", "workers"})
+        unknown = sorted(set(env) - {"name", "options", "record_state", "workers"})
         if unknown:
-            raise ValueError(f"env: unknown keys {unknown}; allowed: name, options, workers")
+            raise ValueError(f"env: unknown keys {unknown}; allowed: name, options, record_state, workers")
         workers = 0 if env.get("workers") is None else env["workers"]
         if workers != "auto" and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
             raise ValueError(f"env.workers: expected an integer >= 0 or 'auto', got {workers!r}")
+        record_state = False if env.get("record_state") is None else env["record_state"]
+        if not isinstance(record_state, bool):
+            raise ValueError(f"env.record_state: expected true or false, got {record_state!r}")
         options = env.get("options") or {}
         if not isinstance(options, Mapping):
             raise ValueError(f"env.options: expected a mapping of keyword arguments, got {options!r}")
@@ -168,7 +177,7 @@ class RunConfig:
         smooth = get("smooth") or {"kernel": "none"}
         if not isinstance(smooth, Mapping):
             raise ValueError(f"smooth: expected RewardSmoother keyword arguments (a mapping), got {smooth!r}")
-        values: dict[str, Any] = dict(env=EnvConfig(str(env["name"]), dict(options), workers=workers), algo=dict(algo),
+        values: dict[str, Any] = dict(env=EnvConfig(str(env["name"]), dict(options), record_state, workers=workers), algo=dict(algo),
                                       smooth=dict(smooth), replay=_replay_config(get("replay")))
         defaults = {f.name: f.default for f in dataclasses.fields(cls)}
         for key in cls.SCALAR_KEYS:

@@ -39,7 +39,7 @@ import numpy as np
 from dreamsmooth import RewardSmoother
 
 from . import env_pool
-from . import checkpoint, demos, guards, interrupt, metrics, progress, sparse_sampler
+from . import checkpoint, demos, guards, interrupt, metrics, progress, record_state, sparse_sampler
 from .agent import LoopClock, check_agent
 from .collect import EnvStepper
 from .config import RunConfig
@@ -59,8 +59,11 @@ def make_env(name: str, options=None, seed: int | None = None):
     """:func:`dreamsmooth.envs.make` ``(name, **options)``, then ``env.set_seed(seed)`` (torchrl's
     seeding, which also resets the env once). Two escapes for custom envs:
     ``py:<module>:<factory>`` (``factory(seed=seed, **options)``) and ``gym:<id>`` (a gymnasium id
-    through torchrl's ``GymEnv``)."""
-    options = dict(options or {})
+    through torchrl's ``GymEnv``). ``options["record_state"]`` (``env.record_state``) is taken here:
+    :mod:`.record_state`."""
+    options, record = record_state.split_options(options)
+    if record:  # the state vector under a key no agent reads (record_state.py)
+        return record_state.recording(make_env(name, options, seed), str(name))
     name = str(name)
     if name.startswith("py:"):
         import importlib
@@ -119,7 +122,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
     seed, total, eval_episodes = run.seed, run.steps, run.eval_episodes
     eval_every, ckpt_every, log_every = run.eval_every, run.checkpoint_every, run.log_every
     ckpt_seconds = 60.0 * run.checkpoint_minutes
-    env_name, env_options = run.env.name, dict(run.env.options)
+    env_name, env_options = run.env.name, run.env.make_options()  # with env.record_state
     first_env = make_env(env_name, env_options, seed)
     agent = build_agent(run, first_env, device)
     # the agent protocol (agent.py): a missing method fails here, naming it and the backend
