@@ -165,12 +165,13 @@ RUNNER = textwrap.dedent(
     import sys
     from omegaconf import OmegaConf
     from dreamsmooth.backends import registry
-    cfg = OmegaConf.load(sys.argv[1])
-    try:
-        registry.train_fn(cfg.algo.name)(cfg, sys.argv[2])
-    except KeyboardInterrupt as e:
-        print("interrupted:", e, file=sys.stderr)
-        sys.exit(130)
+    if __name__ == "__main__":  # env.workers: the workers' processes import this script again
+        cfg = OmegaConf.load(sys.argv[1])
+        try:
+            registry.train_fn(cfg.algo.name)(cfg, sys.argv[2])
+        except KeyboardInterrupt as e:
+            print("interrupted:", e, file=sys.stderr)
+            sys.exit(130)
     """
 )
 
@@ -209,11 +210,13 @@ def _kill_after_checkpoint(proc, run_dir, at_least):
 
 
 @pytest.mark.parametrize("algo", registry.names())
-@pytest.mark.parametrize("num_envs", [1, 2])
-def test_resume_after_sigkill(tmp_path, algo, num_envs):
+@pytest.mark.parametrize("num_envs,workers", [(1, 0), (2, 0), pytest.param(2, 2, marks=pytest.mark.slow)])
+def test_resume_after_sigkill(tmp_path, algo, num_envs, workers):
     """SIGKILL after a checkpoint, start again: it resumes from that checkpoint; stored steps kept,
-    each stream's step ids once, none lost; metric rows after the checkpoint dropped."""
+    each stream's step ids once, none lost; metric rows after the checkpoint dropped. ``workers``:
+    env.workers, the envs in worker processes (env_pool.py)."""
     cfg = make_cfg(algo, steps=600, smooth=GAUSS, algo_overrides={"num_envs": num_envs}, eval_every=300)
+    cfg.env.workers = workers
     cmd, env, proc = _start(tmp_path, cfg)
     run_dir = tmp_path / "run"
     _kill_after_checkpoint(proc, run_dir, 200)
