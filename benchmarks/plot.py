@@ -408,7 +408,9 @@ def _footnote(fig, runs: list[Run]) -> None:
     height = fig.get_figheight()
     fig.set_figheight(height + band)
     share = band / (height + band)
-    fig.get_layout_engine().set(rect=(0, share, 1, 1 - share))
+    engine = fig.get_layout_engine()
+    if engine is not None:  # every figure here has constrained layout
+        engine.set(rect=(0, share, 1, 1 - share))
     fig.text(0.01, share - 0.04 / (height + band), text, ha="left", va="top", fontsize=FOOTNOTE_SIZE, color="0.25")
 
 
