@@ -125,6 +125,9 @@ class RunConfig:
     progress: bool = True
     plot: bool = True
     resume: str = "auto"
+    #: what benchmarks/plot.py writes on an experiment's figures (conf/experiment/*.yaml: the paper's
+    #: figure, the settings not from the paper); training does not read it
+    figure: dict = field(default_factory=dict)
 
     #: the top-level scalar keys (those with a default in this class and in the harness yaml)
     SCALAR_KEYS = ("seed", "steps", "eval_every", "eval_episodes", "checkpoint_every", "checkpoint_minutes",
@@ -179,6 +182,10 @@ class RunConfig:
             raise ValueError(f"smooth: expected RewardSmoother keyword arguments (a mapping), got {smooth!r}")
         values: dict[str, Any] = dict(env=EnvConfig(str(env["name"]), dict(options), record_state, workers=workers), algo=dict(algo),
                                       smooth=dict(smooth), replay=_replay_config(get("replay")))
+        figure = get("figure") or {}
+        if not isinstance(figure, Mapping):
+            raise ValueError(f"figure: expected a mapping (conf/experiment/*.yaml's figure block), got {figure!r}")
+        values["figure"] = dict(figure)
         defaults = {f.name: f.default for f in dataclasses.fields(cls)}
         for key in cls.SCALAR_KEYS:
             value = get(key)
