@@ -10,7 +10,6 @@ import re
 import shutil
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import pytest
@@ -34,8 +33,9 @@ def test_readme_test_command_is_what_ci_runs():
 
 
 def test_the_dev_extra_holds_what_the_test_command_uses():
-    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
-    dev = [re.split(r"[<>=!~ ;]", req)[0] for req in extras["dev"]]
+    text = (ROOT / "pyproject.toml").read_text()
+    block = re.search(r"^dev = \[(.*?)^\]", text, flags=re.S | re.M).group(1)  # tomllib needs Python 3.11
+    dev = [re.split(r"[<>=!~ ;]", req)[0] for req in re.findall(r'^\s*"([^"]+)"', block, flags=re.M)]
     assert "pytest" in dev
     if " -n " in readme_test_command():
         assert "pytest-xdist" in dev
