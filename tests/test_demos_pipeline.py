@@ -2,7 +2,7 @@
 teacher that records its env's state (``env.record_state=true``), its episodes exported as state
 demonstrations (``benchmarks/export_demos.py``), and MBPO pre-trained on them.
 
-The teacher is TD-MPC (tiny) on ``spike-pixel``, whose state ``[x, target, target - x, t / length]``
+The teacher is DreamerV3 (tiny) on ``spike-pixel``, whose state ``[x, target, target - x, t / length]``
 (envs/spike.py) gives independent checks of every exported observation: its last column is the
 step count over the episode length, its third the difference of the first two.
 """
@@ -30,6 +30,7 @@ CONF = pathlib.Path(run_mod.__file__).resolve().parent / "conf"
 
 LENGTH = 20  # spike episode length (agent steps)
 TEACHER_STEPS = 200
+DREAMER = dict(batch_size=4, batch_length=16, prefill=100, collect_chunk=25, train_ratio=3.2)
 TDMPC = dict(latent_dim=32, mlp_dim=32, enc_dim=32, num_channels=8, num_samples=16, num_elites=4, num_pi_trajs=2,
              iterations=1, batch_size=16, seed_steps=100, pretrain_updates=10, update_ratio=0.1, collect_steps=10)
 MBPO = dict(ensemble_size=3, num_elites=2, model_hidden=16, max_model_epochs=3, model_batch_size=32, max_holdout=200,
@@ -42,7 +43,8 @@ def cfg_of(algo, env, steps, record_state=None, **algo_keys):
     if record_state is not None:
         env_node["record_state"] = record_state
     return OmegaConf.create(dict(
-        algo={"name": algo, "preset": "tiny", **(TDMPC if algo == "tdmpc" else MBPO), **algo_keys}, env=env_node,
+        algo={"name": algo, "preset": "tiny", **{"dreamer": DREAMER, "tdmpc": TDMPC, "mbpo": MBPO}[algo], **algo_keys},
+        env=env_node,
         smooth={"kernel": "none"}, seed=0, steps=steps, eval_every=steps, eval_episodes=1, checkpoint_every=steps,
         log_every=20, device="cpu", logger="csv", threads=1))
 
@@ -69,7 +71,7 @@ def check_spike_states(obs: torch.Tensor, T: int) -> None:
 @pytest.fixture(scope="module")
 def teacher(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("teacher") / "run"
-    train(cfg_of("tdmpc", "spike-pixel", TEACHER_STEPS, record_state=True), run_dir)
+    train(cfg_of("dreamer", "spike-pixel", TEACHER_STEPS, record_state=True), run_dir)
     return run_dir
 
 
@@ -88,6 +90,8 @@ def test_record_state_adds_the_state_variants_observation_under_a_key_no_agent_r
     from dreamsmooth.backends.dreamer.agent import obs_shapes_of
 
     assert set(obs_shapes_of(pixel)) == {"pixels"}  # DreamerV3 reads every vector it finds, but not this one
+    dreamer = registry.build_agent("dreamer", cfg_of("dreamer", "spike-pixel", 10), pixel, "cpu")
+    assert list(dreamer.spec.obs_keys) == ["pixels"]
     tdmpc = registry.build_agent("tdmpc", cfg_of("tdmpc", "spike-pixel", 10), pixel, "cpu")
     assert list(tdmpc.spec.obs_keys) == ["pixels"]
 
@@ -208,6 +212,6 @@ def test_a_recording_run_is_resumed_only_with_record_state(teacher):
     from dreamsmooth.backends.common.run_identity import RunIdentityError, check_resume
 
     state = checkpoint.load(teacher)
-    check_resume(state, cfg_of("tdmpc", "spike-pixel", TEACHER_STEPS, record_state=True), teacher)
+    check_resume(state, cfg_of("dreamer", "spike-pixel", TEACHER_STEPS, record_state=True), teacher)
     with pytest.raises(RunIdentityError, match=r"env.record_state: True \(its checkpoint\) vs None \(this run\)"):
-        check_resume(state, cfg_of("tdmpc", "spike-pixel", TEACHER_STEPS), teacher)
+        check_resume(state, cfg_of("dreamer", "spike-pixel", TEACHER_STEPS), teacher)
