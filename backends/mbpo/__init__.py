@@ -8,8 +8,9 @@ jannerm/mbpo and facebookresearch/mbrl-lib (no code copied).
 
 Modules: :mod:`.ensemble` (probabilistic ensemble: 7 Gaussian swish MLPs, learned log-variance
 bounds, NLL + weight decay, held-out early stopping, 5 elites), :mod:`.buffers` (agent-side real
-copy and model buffer, rollout-length schedule), :mod:`.agent` (the loop's agent protocol: SAC on
-torchrl's ``SACLoss``, model training and rollouts on the loop's clock inside ``update``,
+copy and model buffer, rollout-length schedule), :mod:`.sac` (SAC: torchrl ``SACLoss``'s math on
+plain tensors, a batched Q ensemble), :mod:`.agent` (the loop's agent protocol: SAC updates,
+model training and rollouts on the loop's clock inside ``update``,
 reward predictions, checkpoints), :mod:`.presets` (``paper``: Table 3 + jannerm defaults, and
 ``tiny``).
 
