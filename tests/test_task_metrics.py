@@ -194,6 +194,8 @@ def test_crafter_run_logs_train_score_over_all_episodes_across_a_resume(tmp_path
     assert len(rows) >= 8 and sum(float(r[metrics.TRAIN_LENGTH]) for r in rows) <= 480
     steps = np.array([int(r["step"]) for r in rows])
     assert (steps <= 240).any() and (steps > 240).any()
+    # each episode row carries its x-axis, env frames (Crafter: action repeat 1)
+    assert [float(r[metrics.ENV_STEPS]) for r in rows] == steps.astype(float).tolist()
     for i, r in enumerate(rows):
         percent = 100.0 * unlocked[: i + 1].mean(axis=0)
         assert float(r[metrics.TRAIN_SCORE]) == pytest.approx(np.exp(np.mean(np.log(1 + percent))) - 1, abs=1e-5)
