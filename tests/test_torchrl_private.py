@@ -8,9 +8,11 @@ test id and the message, instead of somewhere inside a training run.
 from __future__ import annotations
 
 import ast
+import functools
 import importlib
 import inspect
 import math
+import os
 from pathlib import Path
 
 import pytest
@@ -295,6 +297,23 @@ def test_wrapped_env_is_the_library_env_of_a_gym_wrapper():
     env = GymWrapper(inner)
     assert tp.wrapped_env(env) is inner, "GymWrapper._env is no longer the env it wraps"
     assert tp.wrapped_env(object()) is None
+
+
+def test_batched_env_workers_are_the_parallel_env_s_live_processes():
+    """ParallelEnv._workers: one multiprocessing.Process per worker, alive once started."""
+    from torchrl.envs import ParallelEnv
+
+    from dreamsmooth.envs import make
+
+    env = ParallelEnv(1, functools.partial(make, "spike"), mp_start_method="fork", use_buffers=False)
+    assert tp.batched_env_workers(env) == []  # not started
+    env.reset()
+    try:
+        procs = tp.batched_env_workers(env)
+        assert len(procs) == 1 and procs[0].is_alive() and procs[0].pid != os.getpid(), \
+            "ParallelEnv._workers is no longer its list of worker processes"
+    finally:
+        env.close()
 
 
 def test_priority_tree_types_are_what_a_prioritized_sampler_holds():

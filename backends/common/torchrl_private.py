@@ -231,8 +231,8 @@ def wrapped_env(env) -> Any | None:
 
 
 def batched_env_workers(env) -> list:
-    """The worker processes (``multiprocessing.Process``) of a started torchrl ``ParallelEnv``."""
-    return list(getattr(env, "_workers", None) or [])
+    """The worker processes (``multiprocessing.Process``) of a torchrl ``ParallelEnv`` (none before it starts)."""
+    return list(vars(env).get("_workers") or [])  # (getattr on a ParallelEnv not started raises)
 
 
 def priority_tree_types() -> list:
