@@ -12,6 +12,13 @@
 - ``auto``: ``num_envs`` workers where the machine has more usable cores than envs (one for the
   learner), else ``0`` (:func:`resolve_workers`).
 
+Collection and updates do not overlap: the learner waits while the workers step, and updates
+between chunks as with in-process envs (``benchmarks/speed/env_workers.py --overlap`` measures what
+an overlap would hide). The eval env stays in the learner's process.
+
+A script that trains with ``env.workers`` must guard its entry point (``if __name__ ==
+"__main__":``): every worker process imports the main script again, as multiprocessing does.
+
 Both present the same interface to :class:`~.collect.EnvStepper`: ``reset(indices)``,
 ``step(tds)`` (one unbatched TensorDict per env, all envs), ``rand_action(i, td)``,
 ``set_seed(i, seed)``, ``spec_env`` (an env with one env's specs) and ``close()``.
