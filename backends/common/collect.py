@@ -57,15 +57,19 @@ class EnvStepper:
 
     ``collect(n)`` returns, per env, the entries of its ``n`` steps (a ``[m]`` TensorDict, ``m``
     = ``n`` plus one reset entry per episode that began) and the episodes that finished, each
-    ``{"return": raw return, "return_smoothed": smoother's return, "length": steps}``.
+    ``{"return": raw return, "return_smoothed": smoother's return, "length": steps}``, plus
+    ``"last_step"``: ``{k: nested list}`` of the episode's last ``("next", k)`` for each of
+    ``episode_keys`` the env writes (e.g. Crafter's ``achievements``, for ``train/score``).
     ``clock``: the loop's :class:`~.agent.LoopClock`, ticked ``len(envs)`` agent steps after each
     lockstep step, so the agent's clock is current inside a chunk.
     """
 
-    def __init__(self, envs, agent, obs_keys, smoother: RewardSmoother, clock: LoopClock | None = None):
+    def __init__(self, envs, agent, obs_keys, smoother: RewardSmoother, clock: LoopClock | None = None,
+                 episode_keys=()):
         self.envs = envs if hasattr(envs, "spec_env") else InProcessEnvs(envs)
         self.agent, self.obs_keys, self.smoother = agent, list(obs_keys), smoother
         self.clock = clock
+        self.episode_keys = tuple(episode_keys)
         n = len(self.envs)
         self.tds: list[TensorDictBase | None] = [None] * n
         self.state = agent.initial_state(n)
@@ -148,7 +152,9 @@ class EnvStepper:
                 if bool(td.get(("next", "done")).any()):
                     raw = np.asarray(self.ep_rewards[i], dtype=np.float64)
                     finished.append({"return": float(raw.sum()), "length": len(raw),
-                                     "return_smoothed": float(np.sum(self.smoother(raw)))})
+                                     "return_smoothed": float(np.sum(self.smoother(raw))),
+                                     "last_step": {k: td.get(("next", k)).tolist() for k in self.episode_keys
+                                                   if ("next", k) in td.keys(True)}})
                     self.tds[i] = None
                 else:
                     self.tds[i] = step_mdp(td, exclude_action=True)

@@ -43,7 +43,7 @@ from . import checkpoint, demos, guards, interrupt, metrics, progress, record_st
 from .agent import LoopClock, check_agent
 from .collect import EnvStepper
 from .config import RunConfig
-from .evaluate import evaluate
+from .evaluate import env_task_metrics, evaluate
 from .replay import (RESET_KEY, TransitionTracker, load_sampler_state, make_replay, replay_update, sampler_state,
                      stored_entries, written_entries)
 from .replay_log import load_run
@@ -150,7 +150,10 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
                    spec.length + 2)
     oversample = sparse_sampler.from_config(run.replay.as_dict())  # replay.oversample_sparse (Fig. 10); None: uniform
     rb, transform = make_replay(spec, capacity, smoother, num_envs, run_dir / "replay_memmap", oversample=oversample)
-    stepper = EnvStepper(envs, agent, spec.obs_keys, smoother, clock=clock)
+    # the env's task metric over the training episodes (Crafter: train/score), or None
+    train_score = getattr(env_task_metrics(first_env), "running", lambda: None)()
+    stepper = EnvStepper(envs, agent, spec.obs_keys, smoother, clock=clock,
+                         episode_keys=train_score.keys if train_score is not None else ())
     observe, tracker = getattr(agent, "observe", None), TransitionTracker(spec.obs_keys)
 
     def observed(entries) -> None:  # the agent's observe hook: what the replay wrote, as transitions
@@ -179,6 +182,8 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
         agent.load_state_dict(state["agent"])
         transform.load_state_dict(state["transform"])
         stepper.load_state_dict(state["stepper"])
+        if train_score is not None and state.get("train_score") is not None:
+            train_score.load_state_dict(state["train_score"])
         for obj, key in ((evals, "eval"), (ckpts, "checkpoint"), (logs, "log"), (ratio, "ratio")):
             obj.load_state_dict(state["schedules"][key])
         counters = dict(state["counters"])
@@ -233,7 +238,8 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
             "schedules": {"eval": evals.state_dict(), "checkpoint": ckpts.state_dict(),
                           "log": logs.state_dict(), "ratio": ratio.state_dict()},
             "counters": dict(counters), "cursor": dict(cursor), "rng": checkpoint.rng_state(), "sampler": sampler_state(rb),
-            "smoother": smoother_settings(smoother), "final": dict(final), "identity": run_identity(run)}, buffers={"replay": replay_log})
+            "smoother": smoother_settings(smoother), "final": dict(final), "identity": run_identity(run),
+            "train_score": train_score.state_dict() if train_score is not None else None}, buffers={"replay": replay_log})
         replay_log.prune()
         last_save = time.perf_counter()
 
@@ -322,6 +328,9 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
                         row = {metrics.TRAIN_RETURN: ep["return"], metrics.TRAIN_LENGTH: float(ep["length"])}
                         if smoother.name != "none":
                             row[metrics.TRAIN_RETURN_SMOOTHED] = ep["return_smoothed"]
+                        if train_score is not None:  # train/score, train/achievement/<name>
+                            row.update({metrics.TRAIN_PREFIX + k: v for k, v in train_score.update(ep["last_step"]).items()})
+                        row[metrics.ENV_STEPS] = float(step * repeat)  # the x-axis of per-episode curves
                         logger.log(step, row)
                         final.update(row)
                     cursor["episodes"] = []
