@@ -310,19 +310,24 @@ def test_sigint_on_a_sweep_stops_every_job_with_its_checkpoint(tmp_path):
     sends it): both jobs stop with a checkpoint and 'stopped by SIGINT' in their starts.log, the
     parent waits for them and exits 130, and nothing leaks."""
     sweep = tmp_path / "sweep"
-    cmd = [sys.executable, os.path.join(BENCH, "run.py"), "-m", *TINY_TDMPC, "progress=true", "steps=400", "eval_every=10000",
-           "seed=0,1", f"hydra.sweep.dir={sweep}", "hydra.sweep.subdir=job${hydra.job.num}", "hydra.launcher.n_jobs=2"]
-    proc = subprocess.Popen(cmd, env={**os.environ, "OMP_NUM_THREADS": "1"}, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    cmd = [sys.executable, os.path.join(BENCH, "run.py"), "-m", *TINY_TDMPC, "progress=true", "steps=3000",
+           "eval_every=10000", "seed=0,1", f"hydra.sweep.dir={sweep}", "hydra.sweep.subdir=job${hydra.job.num}",
+           "hydra.launcher.n_jobs=2"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "DREAMSMOOTH_PROGRESS_INTERVAL": "0.5"}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    lines = []
     try:
-        deadline = time.time() + 300
-        while time.time() < deadline and len(list(sweep.rglob("replay_memmap"))) < 2:
-            time.sleep(0.5)
-        time.sleep(3.0)
+        for line in proc.stderr:  # each job's plain progress lines, prefixed with its run dir's name
+            lines.append(line)
+            if all(any(x.startswith(f"[job{n}] ") and "collect" in x for x in lines) for n in (0, 1)):
+                break
+        time.sleep(1.0)
         t0 = time.monotonic()
         os.killpg(proc.pid, signal.SIGINT)  # the terminal's Ctrl-C: the whole foreground group
-        _, err = proc.communicate(timeout=120)
+        _, rest = proc.communicate(timeout=120)
         latency = time.monotonic() - t0
+        err = "".join(lines) + rest
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -334,3 +339,4 @@ def test_sigint_on_a_sweep_stops_every_job_with_its_checkpoint(tmp_path):
         assert checkpoint.saved_step(log.parent) is not None
     assert "leaked" not in err and "Traceback" not in err, err[-3000:]
     assert "2 stopped" in err and latency < 2 * STOP_LATENCY_S, (latency, err[-3000:])
+    print(f"sweep: SIGINT to exit {latency:.1f} s")

@@ -54,9 +54,11 @@ RUNNER = textwrap.dedent(
     try:
         registry.train_fn(cfg.algo.name)(cfg, sys.argv[2])
         print("FINISHED", flush=True)
-    except KeyboardInterrupt as e:
+    except KeyboardInterrupt as e:  # exit as benchmarks/run.py does: exit handlers, no teardown
+        import atexit, os
         print("interrupted:", e, file=sys.stderr, flush=True)
-        sys.exit(130)
+        atexit._run_exitfuncs()
+        os._exit(130)
     """
 )
 
@@ -97,14 +99,22 @@ def stop_once(workdir: pathlib.Path, algo: str, overrides: dict, marker: str, de
         time.sleep(wait)
         t0 = time.monotonic()
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=600)
+        err, line_s = [], None
+        for line in proc.stderr:  # the one line comes once the checkpoint is written
+            err.append(line)
+            if line_s is None and line.startswith("interrupted:"):
+                line_s = time.monotonic() - t0
+        proc.wait(timeout=600)
         latency = time.monotonic() - t0
+        out = proc.stdout.read()
+        err = "".join(err)
     finally:
         if proc.poll() is None:
             proc.kill()
     stopped = proc.returncode == 130 and "SIGINT: stopped at agent step" in err
     step = err.split("stopped at agent step ")[1].split(",")[0] if stopped else None
-    return {"algo": algo, "delay_s": round(wait, 2), "latency_s": round(latency, 2), "returncode": proc.returncode,
+    return {"algo": algo, "delay_s": round(wait, 2), "checkpointed_s": None if line_s is None else round(line_s, 2),
+            "latency_s": round(latency, 2), "returncode": proc.returncode,
             "checkpointed": stopped, "step": step, "finished_first": "FINISHED" in out}
 
 
@@ -159,12 +169,14 @@ def main() -> None:
             res = stop_harness(args.harness, args.harness_delay, pathlib.Path(tmp))
             results["harness"] = res
             print(json.dumps(res, indent=2), flush=True)
-    print("\n| phase | backend | stops | latency s (max) | all checkpointed |\n|---|---|---|---|---|")
+    print("\n| phase | backend | stops | signal to the one line (checkpoint written), s | signal to exit, s | all checkpointed |\n"
+          "|---|---|---|---|---|---|")
     for name, rows in results.items():
         if name == "harness":
             continue
-        print(f"| {name} | {rows[0]['algo']} | {len(rows)} | {max(r['latency_s'] for r in rows):.2f} | "
-              f"{all(r['checkpointed'] for r in rows)} |")
+        lines = ", ".join(f"{r['checkpointed_s']}" for r in rows)
+        exits = ", ".join(f"{r['latency_s']}" for r in rows)
+        print(f"| {name} | {rows[0]['algo']} | {len(rows)} | {lines} | {exits} | {all(r['checkpointed'] for r in rows)} |")
     if args.out:
         out = pathlib.Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
