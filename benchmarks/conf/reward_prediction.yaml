@@ -12,7 +12,7 @@ data: random            # "random" (uniform random actions), "scripted" (the env
 script_noise: 0.3       # data=scripted: std of the Gaussian noise added to the controller's actions (action units)
 script_version: null    # data=scripted: the controller's version (null: its newest; robodesk 1 = the first study's data, task 1 only)
 data_seed: 0            # env seed of the random episodes: the same episodes for every seed and kernel
-data_cache: null        # a directory: random episodes are stored there once and reused by the other runs
+data_cache: null        # a directory: the random or scripted episodes are collected there once (one run at a time collects, the others wait and read them)
 export_demos: null      # a .pt path: also write all the episodes there as demonstrations (algo.demos=<path>; backends/common/demos.py)
 episodes: 24            # episodes collected (random) or taken from the run's replay (the newest complete ones)
 heldout: 8              # of them, the last ones are held out for the measurement (never trained on)
