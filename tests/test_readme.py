@@ -11,7 +11,7 @@ README = ROOT / "README.md"
 
 #: the two set-up commands: the main job and the tests
 MAIN_JOB = 'bash .ci/install_render_libs.sh && pip install -e ".[envs,bench]" && python benchmarks/main_job.py'
-TESTS = 'bash .ci/install_render_libs.sh && pip install -e ".[envs,bench,dev]" && python -m pytest'
+TESTS = 'bash .ci/install_render_libs.sh && pip install -e ".[envs,bench,dev]" && python -m pytest -n 2'
 
 
 def test_readme_replay_buffer_example_runs():
