@@ -243,24 +243,24 @@ def test_sigint_inside_collection_or_evaluation_resumes_with_every_step_once(tmp
     """A stop inside a collection chunk keeps the steps collected so far (the rest of the chunk
     is collected on resume); a stop inside an evaluation abandons it (no eval row) and the
     resumed run evaluates at that step."""
-    cfg = make_cfg("tdmpc", steps=300, eval_every=150, eval_episodes=4, checkpoint_every=1000,
+    cfg = make_cfg("tdmpc", steps=900, eval_every=600, eval_episodes=10, checkpoint_every=1000,
                    env_options={"length": 100},
-                   algo_overrides={"collect_steps": 100, "seed_steps": 50, "pretrain_updates": 5})
-    latency, err, cmd = stop_in_phase(tmp_path, cfg, phase, delay=(0.3, 1.0))
+                   algo_overrides={"collect_steps": 300, "seed_steps": 50, "pretrain_updates": 5})
+    latency, err, cmd = stop_in_phase(tmp_path, cfg, phase, delay=(0.05, 0.2))
     assert latency < STOP_LATENCY_S
     run_dir = tmp_path / "run"
     state = checkpoint.load(run_dir)
     if phase == "collect":
         assert 0 < state["cursor"]["left"] < state["cursor"]["size"], state["cursor"]
     else:
-        assert state["cursor"]["eval"] and state["step"] == 150
+        assert state["cursor"]["eval"] and state["step"] == 600
     out = subprocess.run(cmd, env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=600, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-3000:]
-    _every_step_once(cfg, run_dir, 300)
+    _every_step_once(cfg, run_dir, 900)
     import csv
     with open(run_dir / "metrics.csv", newline="") as f:
         evals = [int(r["step"]) for r in csv.DictReader(f) if r.get(metrics.EVAL_RETURN)]
-    assert evals == [150, 300]
+    assert evals == [600, 900]
 
 
 # ------------------------------------------------------------------------ the harness
