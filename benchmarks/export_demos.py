@@ -11,7 +11,7 @@ checkpoint; read only), the ``episodes`` best by raw return when given (all othe
 
 The file holds what :mod:`dreamsmooth.backends.common.demos` reads, with the state observation
 as ``"observation"``, the key MBPO reads: a state run's own observations, or the state a pixel
-run recorded (``+env.record_state=true``, :mod:`dreamsmooth.backends.common.record_state`); a
+run recorded (``env.record_state=true``, :mod:`dreamsmooth.backends.common.record_state`); a
 pixel run without it is refused. Actions are in the run's stored units, rewards raw. Nothing is
 written into the run dir.
 

@@ -143,7 +143,7 @@ def test_export_refuses_a_pixel_run_without_recorded_state(tmp_path):
     run_dir = tmp_path / "run"
     train(cfg_of("tdmpc", "spike-pixel", 2 * LENGTH), run_dir)
     for source in ("replay", "greedy"):
-        with pytest.raises(ValueError, match=r"no observation \['observation'\].*\+env.record_state=true"):
+        with pytest.raises(ValueError, match=r"no observation \['observation'\].*env.record_state=true"):
             export_mod.export(run_dir, tmp_path / "d.pt", source=source, episodes=1)
     assert not (tmp_path / "d.pt").exists()
     with pytest.raises(SystemExit, match="source: expected one of replay, greedy"):
@@ -192,7 +192,7 @@ def test_mbpo_experiments_compose_with_the_exported_demonstrations(name, count):
     assert p.demos == f"demos/{env}.pt" and p.num_demos == count and p.pretrain_steps == 30000  # Table 3
     # the header's three commands: the teacher, the export (writing that file), the MBPO sweep
     header = (CONF / "experiment" / f"{name}.yaml").read_text()
-    assert "+env.record_state=true" in header
+    assert "env.record_state=true" in header
     assert f"export_demos.py run_dir=runs/teachers/dreamer-{env} out=demos/{env}.pt source=greedy episodes={count}" \
         in header
     assert f"-m +experiment={name}" in header
@@ -201,7 +201,7 @@ def test_mbpo_experiments_compose_with_the_exported_demonstrations(name, count):
 def test_the_teacher_command_composes_and_records_state():
     run_mod.isolate_config_store()
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=["+experiment=main-hand-cpu", "+env.record_state=true"])
+        cfg = compose(config_name="config", overrides=["+experiment=main-hand-cpu", "env.record_state=true"])
     job = OmegaConf.masked_copy(cfg, [k for k in cfg if k != "hydra"])
     run_mod.validate(job, build_env=False)
     assert RunConfig.from_config(job).env.record_state is True

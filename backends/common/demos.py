@@ -119,7 +119,7 @@ def observation_sources(keys, obs_keys, where) -> dict[str, str]:
                                                    "reward_source"))
         raise ValueError(f"demonstrations: {where} has no observation {missing} (it stores {have}); use a run on "
                          "the state variant of the env, or a pixel run that recorded its state "
-                         "(+env.record_state=true)")
+                         "(env.record_state=true)")
     return sources
 
 

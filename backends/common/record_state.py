@@ -1,7 +1,7 @@
 """``env.record_state=true``: a pixel run stores the env's state vector beside the pixels it
 trains on, without the agent seeing it (the state observations that MBPO's demonstrations need,
-paper Table 3: episodes of a trained pixel DreamerV3 policy, replayed from states). On benchmarks/run.py's command line: ``+env.record_state=true`` (the env
-groups' yaml do not hold the key).
+paper Table 3: episodes of a trained pixel DreamerV3 policy, replayed from states). On benchmarks/run.py's
+command line: ``env.record_state=true`` (``conf/config.yaml``: false).
 
 The env is built with ``with_state=True`` (the families with a state vector: DMC, Hand, RoboDesk,
 Meta-World, Spike) and its ``"observation"`` entry is renamed :data:`STATE_KEY` (``"state"``,

@@ -16,6 +16,8 @@ env:
   workers: 0                 # processes the training envs step in (backends/common/env_pool.py): 0 = in this process;
                              # N (dividing algo.num_envs): N torchrl ParallelEnv workers; auto = algo.num_envs workers
                              # where the machine has more cores than envs, else 0. The stored steps are the same.
+  record_state: false        # also store the env's state vector beside the pixels, unseen by the agent
+                             # (backends/common/record_state.py): a teacher run for benchmarks/export_demos.py
 replay:                      # replay options of every backend (backends/common/sparse_sampler.py)
   oversample_sparse: 0.0     # probability that a window is drawn among those holding a step with |reward| >=
                              # sparse_threshold (paper Fig. 10: 0.5, the reference's PrioritizeSparseReward); 0: uniform

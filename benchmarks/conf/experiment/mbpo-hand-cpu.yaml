@@ -3,7 +3,7 @@
 # sized for under an hour on the 2-core CPU with joblib's 2 parallel jobs (cost: benchmarks/README).
 #   python benchmarks/run.py -m +experiment=mbpo-hand-cpu
 # With demonstrations, the pipeline of mbpo-hand at CPU scale (a tiny teacher; its episodes are far from expert):
-#   python benchmarks/run.py +experiment=main-hand-cpu smooth=gaussian seed=0 +env.record_state=true hydra.run.dir=runs/teachers/dreamer-hand-cpu
+#   python benchmarks/run.py +experiment=main-hand-cpu smooth=gaussian seed=0 env.record_state=true hydra.run.dir=runs/teachers/dreamer-hand-cpu
 #   python benchmarks/export_demos.py run_dir=runs/teachers/dreamer-hand-cpu out=demos/hand-cpu.pt source=greedy episodes=10
 #   python benchmarks/run.py -m +experiment=mbpo-hand-cpu algo.demos=demos/hand-cpu.pt
 defaults:

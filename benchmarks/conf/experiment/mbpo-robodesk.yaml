@@ -4,7 +4,7 @@
 # 30000 pre-training steps; algo.num_demos / algo.pretrain_steps default to them). Budget: 500000 agent steps (our choice: the MBPO budget is not stated in the text).
 # The pipeline: 1. the teacher, a pixel DreamerV3 run that records the env's state beside the pixels
 # (unseen by the agent); 2. its greedy episodes exported as states; 3. the MBPO sweep on them:
-#   python benchmarks/run.py +experiment=main-robodesk smooth=gaussian seed=0 +env.record_state=true hydra.run.dir=runs/teachers/dreamer-robodesk
+#   python benchmarks/run.py +experiment=main-robodesk smooth=gaussian seed=0 env.record_state=true hydra.run.dir=runs/teachers/dreamer-robodesk
 #   python benchmarks/export_demos.py run_dir=runs/teachers/dreamer-robodesk out=demos/robodesk.pt source=greedy episodes=68
 #   python benchmarks/run.py -m +experiment=mbpo-robodesk   (cluster: add hydra/launcher=submitit_slurm)
 #   python benchmarks/plot.py multirun/<date>   (the sweep dir Hydra prints)
