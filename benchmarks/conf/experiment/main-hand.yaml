@@ -20,6 +20,7 @@ figure:
   not_from_paper:
     - "the per-goal success panels (the paper's Fig. 3 shows RoboDesk and Earthmoving only)"
     - "the evaluation schedule (eval_every, eval_episodes; the paper does not state its own)"
+    - "Fig. 8c (Earthmoving) is not drawn: its AGX Dynamics simulator is proprietary (envs/earthmoving.py), and no stand-in env replaces it"
 
 algo:
   preset: paper

@@ -19,6 +19,7 @@ figure:
   paper: "Figs. 8a and 3 (per task)"
   not_from_paper:
     - "the evaluation schedule (eval_every, eval_episodes; the paper does not state its own)"
+    - "Fig. 8c (Earthmoving) is not drawn: its AGX Dynamics simulator is proprietary (envs/earthmoving.py), and no stand-in env replaces it"
 
 algo:
   preset: paper
