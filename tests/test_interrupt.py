@@ -180,14 +180,15 @@ def _every_step_once(cfg, run_dir, total):
 
 
 #: a burst of a few seconds and a short run after it, per backend: (overrides, the updates an
-#: uninterrupted run makes, by hand). TD-MPC/TD-MPC2: `pretrain_updates` at the 100th step, then
+#: uninterrupted run makes, by hand). The bursts outlast the signal's delay on an idle machine
+#: (40 TD-MPC updates did not). TD-MPC/TD-MPC2: `pretrain_updates` at the 100th step, then
 #: 0.1 per step of the 5 chunks of 10 after it. DreamerV3 (no pre-training burst): the first
 #: chunk's updates at `prefill` (counted by an uninterrupted run). MBPO: 2 per step of the chunk
 #: that reaches step 100 and of the 5 after it; its first update fits the model (until the
 #: held-out loss stops improving).
 BURSTS = {
-    "tdmpc": (dict(pretrain_updates=40), 40 + 5),
-    "tdmpc2": (dict(pretrain_updates=60), 60 + 5),
+    "tdmpc": (dict(pretrain_updates=300), 300 + 5),
+    "tdmpc2": (dict(pretrain_updates=300), 300 + 5),
     "dreamer": (dict(prefill=100, collect_chunk=50, train_ratio=64.0), None),
     "mbpo": (dict(update_ratio=2.0, max_model_epochs=None, model_train_every=1000), 2 * 10 + 2 * 50),
 }
