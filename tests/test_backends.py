@@ -8,7 +8,6 @@ Parametrised over :func:`dreamsmooth.backends.registry.names` and each backend's
 from __future__ import annotations
 
 import csv
-import os
 import signal
 import subprocess
 import sys
@@ -31,6 +30,7 @@ from dreamsmooth.backends.common.replay_log import load_run
 from dreamsmooth.backends.common.schedules import Every, Ratio
 
 from smoothing_reference import kernel_taps, return_preserving
+from runner_processes import start_run, wait_for_checkpoint
 
 torch.set_num_threads(1)
 
@@ -177,22 +177,11 @@ RUNNER = textwrap.dedent(
 
 
 def _start(tmp_path, cfg):
-    cfg_path, script = tmp_path / "cfg.yaml", tmp_path / "runner.py"
-    OmegaConf.save(cfg, cfg_path)
-    script.write_text(RUNNER)
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    cmd = [sys.executable, str(script), str(cfg_path), str(tmp_path / "run")]
-    return cmd, env, subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True)
+    return start_run(tmp_path, cfg, RUNNER)
 
 
 def _wait_for_checkpoint(proc, run_dir, at_least, timeout=240):
-    deadline = time.time() + timeout
-    while time.time() < deadline and proc.poll() is None:
-        step = checkpoint.saved_step(run_dir)
-        if step is not None and step >= at_least:
-            return step
-        time.sleep(0.1)
-    return None
+    return wait_for_checkpoint(proc, run_dir, at_least, timeout)
 
 
 def _kill_after_checkpoint(proc, run_dir, at_least):

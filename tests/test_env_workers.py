@@ -28,6 +28,7 @@ from dreamsmooth.backends.common.config import RunConfig
 from dreamsmooth.backends.common.env_pool import (EnvWorkerError, InProcessEnvs, WorkerEnvs, make_pool,
                                                   resolve_workers)
 from dreamsmooth.backends.common.replay import RESET_KEY, STEP_KEY, STREAM_KEY
+from runner_processes import start_run, wait_for_checkpoint
 
 torch.set_num_threads(1)
 
@@ -149,22 +150,11 @@ def _run_cfg(steps, **env):
 
 
 def _start(tmp_path, cfg):
-    cfg_path, script = tmp_path / "cfg.yaml", tmp_path / "runner.py"
-    OmegaConf.save(cfg, cfg_path)
-    script.write_text(RUNNER)
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    cmd = [sys.executable, str(script), str(cfg_path), str(tmp_path / "run")]
-    return cmd, env, subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return start_run(tmp_path, cfg, RUNNER, stdout=True)
 
 
 def _wait_for_checkpoint(proc, run_dir, at_least, timeout=300):
-    deadline = time.time() + timeout
-    while time.time() < deadline and proc.poll() is None:
-        step = checkpoint.saved_step(run_dir)
-        if step is not None and step >= at_least:
-            return step
-        time.sleep(0.1)
-    return None
+    return wait_for_checkpoint(proc, run_dir, at_least, timeout)
 
 
 def _env_workers_of(pid: int) -> list[int]:

@@ -30,6 +30,7 @@ from dreamsmooth.backends.common.replay import STEP_KEY, STREAM_KEY, stored_step
 from dreamsmooth.backends.common.schedules import Ratio
 
 from test_backends import SMALL, make_cfg, stored
+from runner_processes import start_run
 
 #: the longest a stop may take, from the signal to the process's exit (seconds)
 STOP_LATENCY_S = 10.0
@@ -132,12 +133,7 @@ def test_the_plain_line_shows_the_phase_its_progress_and_its_current_rate():
 # ------------------------------------------------------------------------ stops of real runs
 
 def _start(tmp_path, cfg):
-    cfg_path, script = tmp_path / "cfg.yaml", tmp_path / "runner.py"
-    OmegaConf.save(cfg, cfg_path)
-    script.write_text(RUNNER)
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    cmd = [sys.executable, str(script), str(cfg_path), str(tmp_path / "run")]
-    return cmd, env, subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return start_run(tmp_path, cfg, RUNNER, stdout=True)
 
 
 def stop_in_phase(tmp_path, cfg, phase: str, delay=(0.2, 1.5), sig=signal.SIGINT, timeout=300):
