@@ -979,9 +979,10 @@ def plot_rates(rows: list[dict], out_dir) -> list[pathlib.Path]:
     return files
 
 
-def plot_rate_by_updates(rows: list[dict], out_dir) -> list[pathlib.Path]:
+def rate_by_updates_figure(rows: list[dict]):
     """Rows of ``rates_by_updates.csv`` files: the prediction rate against the number of updates, a
-    panel per env x backend x reward source, a line per method (median over seeds, seeds as points)."""
+    panel per env x backend x reward source, a line per method (median over seeds, seeds as points),
+    each panel's legend beside it; the matplotlib figure, or None without rows."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -991,11 +992,11 @@ def plot_rate_by_updates(rows: list[dict], out_dir) -> list[pathlib.Path]:
     for r in rows:
         panels.setdefault((r["env"], r["algo"], r["source"]), []).append(r)
     if not panels:
-        return []
+        return None
     n = len(panels)
     cols = min(n, 4)
     nrows = (n + cols - 1) // cols
-    fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.3 * nrows), squeeze=False)
+    fig, axes = plt.subplots(nrows, cols, figsize=(6.4 * cols, 3.3 * nrows), squeeze=False)  # room for the legends
     for ax in axes.ravel()[n:]:
         ax.axis("off")
     for ax, ((env, algo, source), prs) in zip(axes.ravel(), sorted(panels.items())):
@@ -1011,12 +1012,22 @@ def plot_rate_by_updates(rows: list[dict], out_dir) -> list[pathlib.Path]:
         ax.set_ylabel("prediction rate (held-out)")
         ax.set_title(f"{env}, {algo}, {source}", fontsize="small")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize="x-small")
+        ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)  # beside the data
     fig.tight_layout()
+    return fig
+
+
+def plot_rate_by_updates(rows: list[dict], out_dir) -> list[pathlib.Path]:
+    """:func:`rate_by_updates_figure` saved as ``rate_by_updates.png`` in ``out_dir``; the files written."""
+    import matplotlib.pyplot as plt
+
+    fig = rate_by_updates_figure(rows)
+    if fig is None:
+        return []
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     files = [out_dir / "rate_by_updates.png"]
-    fig.savefig(files[0], dpi=120)
+    fig.savefig(files[0], dpi=120, bbox_inches="tight")
     plt.close(fig)
     return files
 
@@ -1069,11 +1080,12 @@ def _hydra_main():
     import hydra
     from hydra.core.hydra_config import HydraConfig
 
-    from dreamsmooth.backends.common import safe_load
-    from dreamsmooth.backends.common.checkpoint import CheckpointError
-
     @hydra.main(config_path="conf", config_name="reward_prediction", version_base="1.3")
     def main(cfg):
+        # imported here: ``--help`` and Hydra's config errors answer before torch is loaded
+        from dreamsmooth.backends.common import safe_load
+        from dreamsmooth.backends.common.checkpoint import CheckpointError
+
         try:
             rows = study(cfg, HydraConfig.get().runtime.output_dir)
         except harness.ConfigError as e:

@@ -653,3 +653,23 @@ def test_a_damaged_cache_entry_is_collected_again_with_a_message(tmp_path, capsy
     rp.study(make_cfg(*base), tmp_path / "again")
     out = capsys.readouterr().out
     assert "damaged" not in out and "collecting" not in out  # read, not collected
+
+
+def test_rate_by_updates_legends_beside_the_panels():
+    """The rate-against-updates figure with several panels and methods: each legend sits beside
+    its panel, over no data area, tick or title (before, it sat inside the axes, on the points)."""
+    import matplotlib.pyplot as plt
+    from test_plots import layout_problems
+
+    rows = [{"env": env, "algo": "dreamer", "source": "all", "method": method, "updates": str(u), "rate": rate,
+             "smooth": "none" if method == "DreamerV3" else "gaussian"}
+            for env in ("robodesk", "hand", "spike-pixel")
+            for method, rate in (("DreamerV3", 0.1), ("DreamSmooth-Gaussian (a long label)", 0.7))
+            for u in (100, 200, 400)]
+    fig = rp.rate_by_updates_figure(rows)
+    try:
+        assert len([ax for ax in fig.axes if ax.axison]) == 3
+        assert layout_problems(fig) == []
+    finally:
+        plt.close(fig)
+    assert rp.rate_by_updates_figure([]) is None

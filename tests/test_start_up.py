@@ -59,3 +59,20 @@ def test_start_up_answers_without_torch(tmp_path, args, code, expected, stream):
     assert not modules & set(HEAVY), sorted(modules & set(HEAVY))
     assert not run_dir.exists()  # a config error leaves no run dir behind
 
+
+
+SCRIPTS = [  # (script, args, expected exit code, text expected in stdout)
+    ("reward_prediction.py", ["--help"], 0, "== Config =="),
+    ("main_job.py", ["--help"], 0, "usage"),
+]
+
+
+@pytest.mark.parametrize("script,args,code,expected", SCRIPTS, ids=[s[0] for s in SCRIPTS])
+def test_other_entry_points_answer_help_without_torch(tmp_path, script, args, code, expected):
+    proc = subprocess.run([sys.executable, "-c", WRAPPER, str(ROOT / "benchmarks" / script), *args],
+                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    marker = [ln for ln in proc.stderr.splitlines() if ln.startswith("MODULES=")]
+    assert proc.returncode == code and marker, proc.stderr[-3000:]
+    assert expected in proc.stdout, proc.stdout[-2000:]
+    modules = set(json.loads(marker[-1][len("MODULES="):]))
+    assert not modules & set(HEAVY), sorted(modules & set(HEAVY))
