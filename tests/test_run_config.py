@@ -34,9 +34,10 @@ def test_harness_yaml_restates_exactly_the_run_config_defaults():
     the config groups and Hydra's own) and the same values."""
     yaml = OmegaConf.to_container(OmegaConf.load(HARNESS_YAML), resolve=False)
     groups = {"defaults", "hydra"}
-    # the env group's keys that are not the env's own: env.workers, env.record_state (EnvConfig)
+    # the env group's keys that are not the env's own: env.workers, env.overlap, env.record_state (EnvConfig)
     default_env = RunConfig.from_config({"env": "spike"}).env
-    assert yaml.pop("env") == {"workers": default_env.workers, "record_state": default_env.record_state}
+    assert yaml.pop("env") == {"workers": default_env.workers, "overlap": default_env.overlap,
+                               "eval_worker": default_env.eval_worker, "record_state": default_env.record_state}
     assert set(yaml) - groups == set(RunConfig.SCALAR_KEYS) | {"replay"}
     fields = {f.name: f for f in dataclasses.fields(RunConfig)}
     for key in RunConfig.SCALAR_KEYS:

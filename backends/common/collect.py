@@ -123,12 +123,19 @@ class EnvStepper:
         return entry.select(*self.keep, strict=False)
 
     @torch.no_grad()
-    def collect(self, n: int, random_policy: bool, should_stop=None) -> tuple[list[TensorDictBase], list[dict]]:
+    def collect(self, n: int, random_policy: bool, should_stop=None,
+                between=None) -> tuple[list[TensorDictBase], list[dict]]:
         """``should_stop()``, if given, is asked after each lockstep step; ``True`` ends the chunk
-        there (fewer than ``n`` steps: count the non-reset entries returned)."""
+        there (fewer than ``n`` steps: count the non-reset entries returned).
+
+        ``between(steps_left)``, if given, runs at each lockstep step while the envs step (with
+        gradients on): the actions are sent (``envs.step_send``), then ``between`` runs with the
+        number of lockstep steps left including this one (``n`` at the first), then the step is
+        received (``envs.step_recv``). Envs in worker processes step during it; envs in this
+        process step at the receive, after it: the same steps and the same order either way."""
         entries: list[list[TensorDictBase]] = [[] for _ in range(len(self.envs))]
         finished = []
-        for _ in range(n):
+        for t in range(n):
             ended = [i for i in range(len(self.envs)) if self.tds[i] is None]
             if ended:
                 for i, td in zip(ended, self.envs.reset(ended)):
@@ -143,7 +150,16 @@ class EnvStepper:
                 td.set("action", actions[i])
                 td.set(IS_INIT, self.is_init[i].reshape(1).clone())
                 td.set(RESET_KEY, _flag(False))
-            for i, td in enumerate(self.envs.step(self.tds)):
+            if between is None:
+                stepped = self.envs.step(self.tds)
+            else:
+                self.envs.step_send(self.tds)
+                try:
+                    with torch.enable_grad():
+                        between(n - t)
+                finally:  # the step in flight is received even when ``between`` failed
+                    stepped = self.envs.step_recv()
+            for i, td in enumerate(stepped):
                 entry = td.select(*self.keep, strict=False).clone()
                 self._ids(i, entry, self.traj[i])
                 entries[i].append(entry)

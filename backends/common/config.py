@@ -61,12 +61,18 @@ class EnvConfig:
     :func:`.loop.make_env`) and its keyword options. ``record_state``: also store the env's state
     vector, unseen by the agent (:mod:`.record_state`; pixel envs with a state vector).
     ``workers``: the worker processes the training envs step in (:mod:`.env_pool`): ``0`` in this
-    process, ``N`` (dividing ``algo.num_envs``), or ``"auto"``; the stored steps do not depend on it."""
+    process, ``N`` (dividing ``algo.num_envs``), or ``"auto"``; the stored steps do not depend on it.
+    ``overlap``: run the updates the update ratio owes after a chunk while the next chunk's envs
+    step (:mod:`.loop`: one chunk of data lag, the same update count at every chunk's end).
+    ``eval_worker``: with ``workers`` >= 1, the evaluation env steps in a worker process of its
+    own (:func:`.env_pool.make_eval_env`); the evaluation's results do not depend on it."""
 
     name: str
     options: dict = field(default_factory=dict)
     record_state: bool = False
     workers: int | str = 0
+    overlap: bool = False
+    eval_worker: bool = False
 
     def make_options(self) -> dict:
         """The options :func:`.loop.make_env` takes: ``options`` plus ``record_state`` when set."""
@@ -162,9 +168,15 @@ class RunConfig:
             env = {"name": env}
         if not isinstance(env, Mapping) or not isinstance(env.get("name"), str) or not env.get("name"):
             raise ValueError(f"env.name: expected an environment name (a string), got {env!r}")
-        unknown = sorted(set(env) - {"name", "options", "record_state", "workers"})
+        unknown = sorted(set(env) - {"name", "options", "record_state", "workers", "overlap", "eval_worker"})
         if unknown:
-            raise ValueError(f"env: unknown keys {unknown}; allowed: name, options, record_state, workers")
+            raise ValueError(f"env: unknown keys {unknown}; allowed: name, options, record_state, workers, overlap, "
+                             "eval_worker")
+        flags = {}
+        for key in ("overlap", "eval_worker"):
+            flags[key] = False if env.get(key) is None else env[key]
+            if not isinstance(flags[key], bool):
+                raise ValueError(f"env.{key}: expected true or false, got {flags[key]!r}")
         workers = 0 if env.get("workers") is None else env["workers"]
         if workers != "auto" and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
             raise ValueError(f"env.workers: expected an integer >= 0 or 'auto', got {workers!r}")
@@ -180,7 +192,8 @@ class RunConfig:
         smooth = get("smooth") or {"kernel": "none"}
         if not isinstance(smooth, Mapping):
             raise ValueError(f"smooth: expected RewardSmoother keyword arguments (a mapping), got {smooth!r}")
-        values: dict[str, Any] = dict(env=EnvConfig(str(env["name"]), dict(options), record_state, workers=workers), algo=dict(algo),
+        values: dict[str, Any] = dict(env=EnvConfig(str(env["name"]), dict(options), record_state, workers=workers,
+                                                **flags), algo=dict(algo),
                                       smooth=dict(smooth), replay=_replay_config(get("replay")))
         figure = get("figure") or {}
         if not isinstance(figure, Mapping):

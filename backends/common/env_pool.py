@@ -122,6 +122,7 @@ class InProcessEnvs:
         self.envs = list(envs)
         self.spec_env = self.envs[0]
         self.workers = 0
+        self._sent: list | None = None  # step_send's tds, until step_recv
 
     def __len__(self) -> int:
         return len(self.envs)
@@ -131,6 +132,20 @@ class InProcessEnvs:
 
     def step(self, tds: Sequence[TensorDictBase]) -> list[TensorDictBase]:
         return [env.step(td) for env, td in zip(self.envs, tds)]
+
+    def step_send(self, tds: Sequence[TensorDictBase]) -> None:
+        """Keep ``tds`` for :meth:`step_recv`, which steps the envs (in this thread: an env's
+        rendering context belongs to the thread that made it)."""
+        if self._sent is not None:
+            raise RuntimeError("step_send: a step is already in flight; step_recv it first")
+        self._sent = list(tds)
+
+    def step_recv(self) -> list[TensorDictBase]:
+        """Step the envs with the ``tds`` of :meth:`step_send`: what :meth:`step` returns."""
+        if self._sent is None:
+            raise RuntimeError("step_recv: no step was sent (step_send first)")
+        tds, self._sent = self._sent, None
+        return self.step(tds)
 
     def rand_action(self, i: int, td: TensorDictBase) -> torch.Tensor:
         return self.envs[i].rand_action(td).get("action")
@@ -251,6 +266,8 @@ class WorkerEnvs:
         self.step_timeout, self.start_method = float(step_timeout), start_method
         self.env = None  # the wrapped ParallelEnv, once started
         self._parallel = None
+        self._stepping = None  # a step in flight (step_send): its tds and its Future
+        self._thread = None  # the thread that waits on the pipes for step_send
 
     def __len__(self) -> int:
         return len(self.seed_lists)
@@ -338,12 +355,41 @@ class WorkerEnvs:
     def step(self, tds: Sequence[TensorDictBase]) -> list[TensorDictBase]:
         """Step every env with its ``td``'s action (only the action and state keys go to the
         workers); each ``td`` gets its ``"next"`` entry, as ``env.step`` gives it."""
+        return self._stepped(tds, self._step_all(tds))
+
+    def step_send(self, tds: Sequence[TensorDictBase]) -> None:
+        """Start :meth:`step` and return at once: the workers step while this thread goes on (a
+        thread of this process sends the actions and waits on the pipes, which releases the GIL);
+        :meth:`step_recv` waits for the result. One step in flight at a time; nothing else may
+        use the pool (reset, set_seed) until it is received."""
+        if self._stepping is not None:
+            raise RuntimeError("step_send: a step is already in flight; step_recv it first")
+        if self._thread is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._thread = ThreadPoolExecutor(1, thread_name_prefix="env-step")
+        tds = list(tds)
+        self._stepping = (tds, self._thread.submit(self._step_all, tds))
+
+    def step_recv(self) -> list[TensorDictBase]:
+        """Wait for the step :meth:`step_send` started: what :meth:`step` returns (its errors,
+        :class:`EnvWorkerError`, are raised here)."""
+        if self._stepping is None:
+            raise RuntimeError("step_recv: no step was sent (step_send first)")
+        (tds, future), self._stepping = self._stepping, None
+        return self._stepped(tds, future.result())
+
+    @torch.no_grad()  # also in step_send's thread, whose grad mode is not this one's
+    def _step_all(self, tds: Sequence[TensorDictBase]) -> TensorDictBase:
         def run(env):
             keys = [*env.action_keys, *env.full_state_spec.keys(True, True)]
             inp = torch.stack([td.select(*keys, strict=False) for td in tds]).reshape(self.batch_shape)
             return env.step(inp).get("next").reshape(len(tds))
 
-        nxt = self._call(run)  # received fresh on each step: the envs' views of it are theirs
+        return self._call(run)  # received fresh on each step: the envs' views of it are theirs
+
+    @staticmethod
+    def _stepped(tds: Sequence[TensorDictBase], nxt: TensorDictBase) -> list[TensorDictBase]:
         for i, td in enumerate(tds):
             td.set("next", nxt[i])
         return list(tds)
@@ -360,6 +406,9 @@ class WorkerEnvs:
 
     def close(self) -> None:
         """Stop the workers (those still alive are asked to close, then terminated)."""
+        if self._thread is not None:  # not joined: close may run in that thread (a failed step)
+            self._thread.shutdown(wait=False)
+            self._thread = None
         parallel, self._parallel, self.env = self._parallel, None, None
         if parallel is None:
             return
@@ -385,3 +434,50 @@ class WorkerEnvs:
                     p.kill()
             except ValueError:  # torchrl closed the process object: it has been joined
                 pass
+
+
+class WorkerEnv:
+    """One env in a worker process of its own, with an env's unbatched ``reset()`` and
+    ``step(td)`` (what :func:`.evaluate.run_episode` calls): a one-env :class:`WorkerEnvs`.
+
+    ``dreamsmooth_name`` and ``action_repeat`` are ``spec_env``'s (an env in this process with the
+    same specs); it has no ``render_rgb`` (its frames are drawn in the worker).
+    """
+
+    def __init__(self, name: str, options: dict, seed: int, wrap, spec_env, step_timeout: float = 600.0,
+                 start_method: str = "forkserver"):
+        self.pool = WorkerEnvs(name, options, [int(seed)], 1, wrap, spec_env, step_timeout=step_timeout,
+                               start_method=start_method)
+        self.dreamsmooth_name = getattr(spec_env, "dreamsmooth_name", None)
+        self.action_repeat = int(getattr(spec_env, "action_repeat", 1) or 1)
+
+    def reset(self) -> TensorDictBase:
+        return self.pool.reset([0])[0]
+
+    def step(self, td: TensorDictBase) -> TensorDictBase:
+        return self.pool.step([td])[0]
+
+    def set_seed(self, seed: int) -> None:
+        self.pool.set_seed(0, seed)
+
+    def worker_processes(self) -> list:
+        return self.pool.worker_processes()
+
+    def close(self) -> None:
+        self.pool.close()
+
+
+def make_eval_env(name: str, options: dict, seed: int, workers: int | str, num_envs: int, wrap, spec_env=None,
+                  rendered: bool = False, step_timeout: float = 600.0):
+    """The evaluation env (seed ``seed``, wrapped by ``wrap``): a :class:`WorkerEnv` in a worker
+    process of its own where ``workers`` (the training envs' ``env.workers``, for ``num_envs``
+    envs) resolves to >= 1, else in this process, and in this process too for a video of the
+    env's ``render_rgb()`` (``rendered``). ``spec_env``: an env in this process with the wrapped
+    specs (the training pool's), built when not given."""
+    from .loop import make_env
+
+    if rendered or resolve_workers(workers, num_envs) == 0:
+        return wrap(make_env(name, options, seed))
+    if spec_env is None:
+        spec_env = wrap(make_env(name, options, seed))
+    return WorkerEnv(name, options, seed, wrap, spec_env, step_timeout=step_timeout)

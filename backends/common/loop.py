@@ -51,7 +51,7 @@ from .run_identity import check_resume, run_identity
 from .run_lock import locked_run_dir
 from .run_logger import RunLogger
 from .runtime import seed_everything, setup as setup_runtime  # noqa: F401 - seed_everything: part of this module's API
-from .video import VIDEO_KEY, resolve as resolve_video
+from .video import RENDERED as VIDEO_RENDERED, VIDEO_KEY, resolve as resolve_video
 from .schedules import Every, Ratio
 
 
@@ -166,9 +166,10 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
     # where the loop is inside one chunk's work (collect -> updates -> logs -> eval -> checkpoint),
     # checkpointed so that a run stopped in the middle of it goes on from there: ``size``/``left``
     # agent steps per env of the chunk (``random``: random actions), ``episodes`` it finished,
-    # ``updates`` it owes (``burst``: the pre-training burst), ``tail``/``eval``/``save`` still due
+    # ``updates`` it owes (``burst``: the pre-training burst), ``count``: its updates not yet
+    # counted by the ratio, ``tail``/``eval``/``save`` still due
     cursor = {"size": 0, "left": 0, "random": False, "episodes": [], "updates": 0, "burst": False,
-              "tail": False, "eval": False, "save": False}
+              "count": False, "tail": False, "eval": False, "save": False}
     final: dict[str, float] = {}  # the latest evaluation's and episode's metrics, checkpointed
 
     state, replay_log = load_run(run_dir, rb)
@@ -215,6 +216,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
     min_stored = spec.length + 2 if num_envs == 1 else num_envs * (spec.length + 2 + smoother.future_radius)
     t_run, wall0 = time.perf_counter(), float(counters["wall_time"])
     eval_env, upd_rows = None, []
+    overlap = bool(run.env.overlap)
     last_save = time.perf_counter()
     t_log, steps_log = time.perf_counter(), counters["agent_steps"]
 
@@ -247,8 +249,10 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
         """Evaluate at the current step and log it; ``False`` if a stop request abandoned it
         (nothing logged: the resumed run evaluates at this step again)."""
         nonlocal eval_env, t_log
-        if eval_env is None:
-            eval_env = wrap(make_env(env_name, env_options, seed + 10_000))
+        if eval_env is None:  # in a worker process of its own with env.eval_worker (env_pool.py)
+            eval_env = env_pool.make_eval_env(
+                env_name, env_options, seed + 10_000, run.env.workers if run.env.eval_worker else 0, num_envs,
+                wrap, spec_env=envs.spec_env, rendered=list(video_keys) == [VIDEO_RENDERED])
         step = counters["agent_steps"]
         progress.phase("eval", done=0, total=eval_episodes, unit="eval steps")
         try:
@@ -269,6 +273,36 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
 
     chunk_steps = [0]  # agent steps of the collect call in progress
 
+    def pay_now() -> bool:
+        """Whether the owed updates run now, before anything else. Without env.overlap: always.
+        With it, they run during the next chunk's steps instead, unless they are the pre-training
+        burst, the run's last chunk's, or an evaluation is due (it sees the agent as without overlap)."""
+        return ratio.owed > 0 and (not overlap or bool(cursor["burst"] or cursor["count"] or cursor["eval"])
+                                   or counters["agent_steps"] >= total)
+
+    def run_updates(limit: int, planned: int) -> None:
+        """Up to ``limit`` of the owed updates, one by one, each a stop point."""
+        nonlocal unsaved
+        for _ in range(limit):
+            if ratio.owed <= 0 or interrupt.requested():
+                return
+            upd_rows.append(replay_update(rb, spec, guard, agent, device, clock.agent_steps))
+            ratio.paid()
+            counters["updates"] += 1
+            clock.set(clock.agent_steps, counters["updates"])  # inside a chunk the clock counts its steps
+            unsaved = True
+            if overlapped[0]:
+                progress.detail(f"updates {planned - ratio.owed}/{planned}")
+            else:
+                progress.tick(1, done=planned - ratio.owed)
+
+    overlapped = [0]  # env.overlap: the owed updates at the start of the collect call in progress (0: none)
+
+    def updates_during_step(steps_left: int) -> None:
+        """env.overlap: this lockstep step's share of the owed updates, run while the envs step
+        (the same share wherever the envs are: a function of the owed updates and the steps left)."""
+        run_updates(-(-ratio.owed // steps_left), overlapped[0])
+
     def collect_step_done() -> bool:  # after each lockstep step of a chunk: progress, and stop?
         chunk_steps[0] += num_envs
         progress.tick(num_envs)
@@ -278,17 +312,23 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
     try:
         with interrupt.StopRequest():
             while not interrupt.requested():
-                if cursor["left"] == 0 and ratio.owed == 0 and not any(cursor[k] for k in ("tail", "eval", "save")):
+                if cursor["left"] == 0 and not pay_now() and not any(cursor[k] for k in ("count", "tail", "eval", "save")):
                     if counters["agent_steps"] >= total:
                         break
                     n = min(int(spec.collect_steps), -(-(total - counters["agent_steps"]) // num_envs))
                     cursor.update(size=n, left=n, random=counters["agent_steps"] < spec.learning_starts, episodes=[],
                                   updates=0, burst=False)
                 if cursor["left"] > 0:  # collect (the rest of) the chunk; a stop ends it at a step boundary
-                    progress.phase("collect (random actions)" if cursor["random"] else "collect", unit="steps")
+                    # env.overlap: the updates owed for the chunks before run during this one's steps
+                    overlapped[0] = ratio.owed if overlap else 0
+                    label = "collect (random actions)" if cursor["random"] else "collect"
+                    progress.phase(label + (" + updates" if overlapped[0] else ""), unit="steps")
                     chunk_steps[0] = 0
                     chunks, finished = stepper.collect(cursor["left"], random_policy=cursor["random"],
-                                                       should_stop=collect_step_done)
+                                                       should_stop=collect_step_done,
+                                                       between=updates_during_step if overlapped[0] else None)
+                    overlapped[0] = 0
+                    progress.detail(None)
                     done = 0
                     for chunk in chunks:  # one env's entries each (reset entries make their lengths differ)
                         done += int((~chunk.get(RESET_KEY).reshape(-1)).sum())
@@ -303,25 +343,23 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
                     unsaved = True
                     if cursor["left"] > 0:
                         continue  # stopped inside the chunk: the rest is collected on resume
-                    # the chunk is complete: its updates, as one chunk of its size
-                    if counters["agent_steps"] >= spec.learning_starts and len(rb) >= min_stored:
-                        burst = not ratio.started and ratio.burst > 0
-                        cursor["updates"], cursor["burst"] = ratio(cursor["size"] * num_envs), burst
-                    cursor["tail"] = True
+                    cursor["count"] = True  # the chunk is complete: the ratio counts it below
                 step = counters["agent_steps"]
-                if ratio.owed > 0:  # the chunk's updates (or the pre-training burst), each a stop point
+                if pay_now():  # the owed updates (or the pre-training burst), each a stop point
                     planned = max(int(cursor["updates"]), ratio.owed)
                     label = "pre-training burst" if cursor["burst"] else "updates"
                     progress.phase(label, done=planned - ratio.owed, total=planned, unit="updates")
-                    while ratio.owed > 0 and not interrupt.requested():
-                        upd_rows.append(replay_update(rb, spec, guard, agent, device, step))
-                        ratio.paid()
-                        counters["updates"] += 1
-                        clock.set(counters["agent_steps"], counters["updates"])
-                        unsaved = True
-                        progress.tick(1, done=planned - ratio.owed)
+                    run_updates(ratio.owed, planned)
                     if ratio.owed > 0:
                         continue  # stopped inside the burst: the owed updates are in the checkpoint
+                if cursor["count"]:  # the chunk's updates, as one chunk of its size (all earlier ones ran)
+                    if counters["agent_steps"] >= spec.learning_starts and len(rb) >= min_stored:
+                        burst = not ratio.started and ratio.burst > 0
+                        cursor["updates"], cursor["burst"] = ratio(cursor["size"] * num_envs), burst
+                    cursor["count"], cursor["tail"] = False, True
+                    unsaved = True
+                    if pay_now():
+                        continue
                 if cursor["tail"]:  # episodes, logs, and what is due at this step
                     for ep in cursor["episodes"]:
                         counters["episodes"] += 1
@@ -352,6 +390,8 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
                     cursor["save"] = bool(ckpts(step) or step >= total or time.perf_counter() - last_save > ckpt_seconds)
                     cursor["tail"] = False
                     unsaved = True
+                    if pay_now():
+                        continue  # env.overlap and an evaluation is due: the chunk's updates first
                 if cursor["eval"]:
                     if not run_eval():
                         continue  # abandoned: the resumed run evaluates at this step
