@@ -12,16 +12,28 @@
 - ``auto``: ``num_envs`` workers where the machine has more usable cores than envs (one for the
   learner), else ``0`` (:func:`resolve_workers`).
 
-Collection and updates do not overlap: the learner waits while the workers step, and updates
-between chunks as with in-process envs (``benchmarks/speed/env_workers.py --overlap`` measures what
-an overlap would hide). The eval env stays in the learner's process.
+Collection and updates: by default the learner waits while the workers step and updates between
+chunks, as with in-process envs. With ``env.overlap`` (:mod:`.loop`) it runs the updates owed for
+the chunks before while the workers step: :meth:`WorkerEnvs.step_send` hands the step to a thread of
+the learner's process (it sends the actions and waits on the pipes, which releases the GIL) and
+returns; :meth:`WorkerEnvs.step_recv` waits for it. In-process envs step at the receive (an env's
+rendering context belongs to the thread that made it), so both give the same steps, in the same
+order relative to the updates (``benchmarks/speed/env_workers.py --overlap`` measures the time saved).
+
+The evaluation env (:func:`make_eval_env`) steps in the learner's process, or with
+``env.eval_worker`` (and ``env.workers`` >= 1) in a worker process of its own (:class:`WorkerEnv`,
+the same seed, the same episodes); a video of the env's ``render_rgb()`` keeps it in the learner's
+process. An evaluation is sequential (each action needs the last observation), so the worker only
+adds the pipes' round trip (``benchmarks/speed/env_workers.py --eval-env``); it keeps the eval env's
+rendering context out of the learner's process.
 
 A script that trains with ``env.workers`` must guard its entry point (``if __name__ ==
 "__main__":``): every worker process imports the main script again, as multiprocessing does.
 
 Both present the same interface to :class:`~.collect.EnvStepper`: ``reset(indices)``,
-``step(tds)`` (one unbatched TensorDict per env, all envs), ``rand_action(i, td)``,
-``set_seed(i, seed)``, ``spec_env`` (an env with one env's specs) and ``close()``.
+``step(tds)`` (one unbatched TensorDict per env, all envs) or ``step_send(tds)`` then
+``step_recv()``, ``rand_action(i, td)``, ``set_seed(i, seed)``, ``spec_env`` (an env with one env's
+specs) and ``close()``.
 
 What does not change with the worker count (``tests/test_env_workers.py`` compares the stored
 replay of ``workers=0`` and ``workers=2`` entry by entry):

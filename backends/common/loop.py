@@ -7,6 +7,19 @@
         -> updates (Ratio schedule, or the pre-training burst) -> logs -> evaluation (Every)
         -> checkpoint (Every, a wall-clock period, on SIGINT/SIGTERM and at the end)
 
+``env.overlap`` (off by default): the updates the Ratio owes after chunk ``k`` run during chunk
+``k + 1``'s lockstep steps, while its envs step (in worker processes, ``env.workers``; in-process
+envs step after them, with the same result): at each lockstep step the actions are computed and
+sent, ``ceil(owed / steps left)`` of the owed updates run, then the step is received. So the
+updates sample the replay up to chunk ``k`` (one chunk of data lag: chunk ``k + 1`` is stored after
+them) and the policy acting in chunk ``k + 1`` gets them progressively; when chunk ``k + 1`` is
+stored, the updates run are exactly the ratio's for the steps up to chunk ``k``, and the ratio then
+counts chunk ``k + 1``. The pre-training burst, the last chunk's updates and those due before an
+evaluation run at once, as without overlap (an evaluation sees the update count it would see
+without overlap; a checkpoint keeps the owed updates, ``Ratio.owed``); a run stopped inside a chunk
+resumes with the same owed updates over the chunk's remaining steps (after a stop, the ones still
+owed may also sample the steps of the cut chunk already stored).
+
 An algorithm is an agent behind the protocol of :mod:`.agent` (checked right after
 ``build_agent``: :func:`~.agent.check_agent`); everything else is here. The loop gives the agent
 its read-only :class:`~.agent.Clock` (``bind_clock``) and every transition the replay writes

@@ -13,10 +13,16 @@ Worker start-up (the forkserver's imports, the envs' construction) is measured a
     python benchmarks/speed/env_workers.py --envs dmc-cartpole-swingup-pixel --counts 1 2 --seconds 3
     python benchmarks/speed/env_workers.py --json env_workers.json
 
-``--overlap``: instead, how much of the learner's update time an overlap of collection and
-updates would hide, per collection chunk of a real agent (``--algo``, ``--preset``): the time
-the envs take to step (workers) against the time of the chunk's updates (the loop's Ratio
-schedule), ``hidden = min(env, updates) / updates``.
+``--overlap``: instead, the overlap of collection and updates (``env.overlap``, the training
+loop's: the chunk's updates run while the workers step), per collection chunk of a real agent
+(``--algo``, ``--preset``, ``--num-envs`` envs in as many workers): the chunk's wall time without
+overlap (its steps, then its updates) and with it, in turn, and the envs alone; the time saved,
+as a share of the env time and of the update time, is what the overlap hid::
+
+    python benchmarks/speed/env_workers.py --overlap --envs hand-pixel robodesk-pixel --chunks 3 --json overlap.json
+
+``--eval-env``: the evaluation env (``env.eval_worker``): greedy steps per second of an untrained
+agent with the eval env in this process against one in a worker process of its own.
 
 Speeds depend on the machine and on what else runs on it: state the machine, its load
 (printed) and MUJOCO_GL (printed) with any number you quote.
@@ -111,72 +117,153 @@ def measure(label: str, name: str, options: dict, counts, seconds: float, repeat
     return rows
 
 
-def overlap(args) -> dict:
-    """Per chunk of a real agent with ``--num-envs`` envs in as many workers: the envs' step time
-    (random actions, no policy) against the chunk's updates (``Ratio(update_ratio)``)."""
+def _overlap_env(label: str, args) -> dict:
+    """One env: chunks of a real agent with ``--num-envs`` envs in as many workers, collected and
+    updated without overlap and with it (``env.overlap``), in turn; and the envs alone."""
+    import yaml
     from omegaconf import OmegaConf
 
     from dreamsmooth import RewardSmoother
     from dreamsmooth.backends import registry
     from dreamsmooth.backends.common import guards
+    from dreamsmooth.backends.common.collect import EnvStepper
     from dreamsmooth.backends.common.env_pool import make_pool
     from dreamsmooth.backends.common.loop import make_env
     from dreamsmooth.backends.common.replay import make_replay, replay_update
     from dreamsmooth.backends.common.schedules import Ratio
 
-    label = args.envs[0]
     name, options = DEFAULT_ENVS.get(label, (label, {}))
-    cfg = OmegaConf.create({"algo": {"name": args.algo, "preset": args.preset, "num_envs": args.num_envs},
-                            "env": {"name": name, "options": options}, "seed": 0, "device": "cpu", "threads": 1})
+    algo = {"name": args.algo, "preset": args.preset, "num_envs": args.num_envs}
+    for item in args.algo_set:  # key=value, the value read as YAML (8, 0.5, true, ...)
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--algo-set: expected key=value, got {item!r}")
+        algo[key] = yaml.safe_load(value)
+    cfg = OmegaConf.create({"algo": algo, "env": {"name": name, "options": options}, "seed": 0, "device": "cpu",
+                            "threads": 1})
     first = make_env(name, options, 0)
     agent = registry.build_agent(args.algo, cfg, first, "cpu")
     spec, n = agent.spec, args.num_envs
-    wrap = getattr(agent, "wrap_env", lambda e: e)
-    pool = make_pool(name, options, 0, n, n, wrap, first_env=first)
-    from dreamsmooth.backends.common.collect import EnvStepper
-
+    pool = make_pool(name, options, 0, n, n, getattr(agent, "wrap_env", lambda e: e), first_env=first)
     smoother = RewardSmoother(kernel="none")
     stepper = EnvStepper(pool, agent, spec.obs_keys, smoother)
     chunk = int(spec.collect_steps)
     fill = max(spec.length + 2 + 8, 2 * chunk) * n
-    rb, _ = make_replay(spec, 4 * fill + 64 * chunk * n, smoother, n)
+    rb, _ = make_replay(spec, 4 * fill + (3 * args.chunks + 4) * chunk * n, smoother, n)
     guard = guards.UpdateGuard(agent, None)
     ratio = Ratio(spec.update_ratio)
-    while len(rb) < fill:
-        for part in stepper.collect(chunk, random_policy=True)[0]:
-            rb.extend(part)
-    rows = []
-    for c in range(args.chunks):
-        t0 = time.perf_counter()
-        parts, _ = stepper.collect(chunk, random_policy=False)  # the policy acts, the envs step
-        t_collect = time.perf_counter() - t0
+
+    def update() -> None:
+        replay_update(rb, spec, guard, agent, torch.device("cpu"), 10_000)
+
+    def store(parts) -> None:
         for part in parts:
             rb.extend(part)
-        k = ratio(chunk * n)
+
+    while len(rb) < fill:
+        store(stepper.collect(chunk, random_policy=True)[0])
+    store(stepper.collect(chunk, random_policy=False)[0])  # warm-up: the policy's first act, first updates
+    for _ in range(2):
+        update()
+    rows = []
+    for c in range(args.chunks):
+        k = ratio(chunk * n)  # the same updates in both modes
+        # without overlap (the loop's env.overlap=false): the chunk's steps, then its updates
         t0 = time.perf_counter()
+        parts, _ = stepper.collect(chunk, random_policy=False)
+        t_collect = time.perf_counter() - t0
         for _ in range(k):
-            replay_update(rb, spec, guard, agent, torch.device("cpu"), 10_000 + c)
-        t_update = time.perf_counter() - t0
-        # the envs alone, the same number of lockstep steps with random actions (what workers would overlap)
+            update()
+        t_off = time.perf_counter() - t0
+        store(parts)
+        # with overlap (env.overlap=true): the updates run during the chunk's steps, the loop's
+        # share per lockstep step (ceil(owed / steps left)), the envs stepping in their workers
+        owed = [k]
+
+        def during_step(steps_left: int) -> None:
+            for _ in range(-(-owed[0] // steps_left)):
+                update()
+                owed[0] -= 1
+
         t0 = time.perf_counter()
-        stepper.collect(chunk, random_policy=True)
+        parts, _ = stepper.collect(chunk, random_policy=False, between=during_step)
+        t_on = time.perf_counter() - t0
+        assert owed[0] == 0
+        store(parts)
+        # the envs alone: the same lockstep steps with random actions (no policy, no updates)
+        t0 = time.perf_counter()
+        store(stepper.collect(chunk, random_policy=True)[0])
         t_env = time.perf_counter() - t0
-        rows.append({"collect_s": t_collect, "env_s": t_env, "updates": k, "update_s": t_update})
-        print(f"chunk {c}: collect {t_collect:.2f} s (envs alone {t_env:.2f} s), {k} updates {t_update:.2f} s", flush=True)
+        rows.append({"updates": k, "off_collect_s": t_collect, "off_update_s": t_off - t_collect, "off_s": t_off,
+                     "on_s": t_on, "env_s": t_env})
+        print(f"{label} chunk {c}: {k} updates; no overlap {t_off:6.2f} s (collect {t_collect:.2f} + updates "
+              f"{t_off - t_collect:.2f}); overlap {t_on:6.2f} s; envs alone {t_env:.2f} s", flush=True)
     pool.close()
-    env_s = sum(r["env_s"] for r in rows)
-    upd_s = sum(r["update_s"] for r in rows)
-    col_s = sum(r["collect_s"] for r in rows)
-    hidden = sum(min(r["env_s"], r["update_s"]) for r in rows)
-    out = {"env": label, "algo": args.algo, "preset": args.preset, "num_envs": n, "workers": n, "chunk": chunk,
-           "update_ratio": float(spec.update_ratio), "chunks": rows, "env_s": env_s, "collect_s": col_s,
-           "update_s": upd_s, "hidden_s": hidden,
-           "hidden_fraction_of_updates": hidden / upd_s if upd_s else 0.0,
-           "wall_saved_fraction": hidden / (col_s + upd_s) if col_s + upd_s else 0.0}
-    print(f"{label} {args.algo}/{args.preset} {n} envs: envs step {env_s:.1f} s, updates {upd_s:.1f} s per "
-          f"{args.chunks} chunks; an overlap would hide {hidden:.1f} s = {100 * out['hidden_fraction_of_updates']:.0f}% "
-          f"of the update time ({100 * out['wall_saved_fraction']:.0f}% of the chunk's wall time)", flush=True)
+    tot = {key: sum(r[key] for r in rows) for key in ("off_s", "on_s", "off_collect_s", "off_update_s", "env_s")}
+    saved = tot["off_s"] - tot["on_s"]
+    out = {"env": label, "name": name, "options": options, "algo": args.algo, "preset": args.preset,
+           "algo_set": list(args.algo_set), "num_envs": n,
+           "workers": n, "chunk": chunk, "update_ratio": float(spec.update_ratio), "chunks": rows, **tot,
+           "saved_s": saved, "speedup": tot["off_s"] / tot["on_s"] if tot["on_s"] else 0.0,
+           "hidden_fraction_of_env_time": saved / tot["env_s"] if tot["env_s"] else 0.0,
+           "hidden_fraction_of_update_time": saved / tot["off_update_s"] if tot["off_update_s"] else 0.0,
+           "bound_s": sum(min(r["env_s"], r["off_update_s"]) for r in rows)}
+    print(f"{label} {args.algo}/{args.preset} {n} envs in {n} workers, {args.chunks} chunks: no overlap "
+          f"{tot['off_s']:.1f} s (envs alone {tot['env_s']:.1f} s, updates {tot['off_update_s']:.1f} s), overlap "
+          f"{tot['on_s']:.1f} s: {saved:.1f} s saved (x{out['speedup']:.3f}) = "
+          f"{100 * out['hidden_fraction_of_env_time']:.0f}% of the env time, "
+          f"{100 * out['hidden_fraction_of_update_time']:.0f}% of the update time", flush=True)
     return out
+
+
+def eval_env_speed(args) -> list[dict]:
+    """``--eval-env``: for each of ``--envs``, greedy evaluation steps per second of a real agent
+    (``--algo``, ``--preset``; untrained) with the eval env in this process and in a worker process
+    of its own (``env.eval_worker``), ``--repeats`` times each in turn, ``--eval-steps`` steps each
+    (episodes cut there; the first episode of each env is a warm-up)."""
+    from omegaconf import OmegaConf
+
+    from dreamsmooth.backends import registry
+    from dreamsmooth.backends.common.env_pool import make_eval_env
+    from dreamsmooth.backends.common.evaluate import run_episode
+    from dreamsmooth.backends.common.loop import make_env
+
+    rows = []
+    for label in args.envs:
+        name, options = DEFAULT_ENVS.get(label, (label, {}))
+        cfg = OmegaConf.create({"algo": {"name": args.algo, "preset": args.preset}, "env": {"name": name, "options": options},
+                                "seed": 0, "device": "cpu", "threads": 1})
+        agent = registry.build_agent(args.algo, cfg, make_env(name, options, 0), "cpu")
+        wrap = getattr(agent, "wrap_env", lambda e: e)
+        envs = {"in_process": make_eval_env(name, options, 10_000, 0, 1, wrap),
+                "worker": make_eval_env(name, options, 10_000, 1, 1, wrap)}
+        for env in envs.values():
+            run_episode(env, agent, agent.spec.obs_keys, 2)
+        speeds = {k: [] for k in envs}
+        for _ in range(args.repeats):
+            for key, env in envs.items():
+                t0, steps = time.perf_counter(), 0
+                while steps < args.eval_steps:
+                    steps += len(run_episode(env, agent, agent.spec.obs_keys, args.eval_steps - steps))
+                speeds[key].append(steps / (time.perf_counter() - t0))
+        for env in envs.values():
+            env.close()
+        local, remote = statistics.median(speeds["in_process"]), statistics.median(speeds["worker"])
+        rows.append({"env": label, "name": name, "options": options, "algo": args.algo, "preset": args.preset,
+                     "eval_steps_per_s_in_process": local, "eval_steps_per_s_worker": remote,
+                     "speedup": remote / local, "runs": speeds})
+        print(f"{label:28s} eval {args.algo}/{args.preset}: in-process {local:6.2f} steps/s, in a worker "
+              f"{remote:6.2f} steps/s  x{remote / local:.2f}", flush=True)
+    return rows
+
+
+def overlap(args) -> list[dict]:
+    """``--overlap``: for each of ``--envs``, the wall time of ``--chunks`` collection chunks of a
+    real agent (``--algo``, ``--preset``, ``--num-envs`` envs in as many workers) with their updates
+    (the loop's Ratio schedule), without overlap and with it, chunk by chunk in turn (so that a
+    change of the machine's load hits both); and the envs alone (random actions). ``saved`` is
+    the difference; its share of the env time and of the update time is what the overlap hid."""
+    return [_overlap_env(label, args) for label in args.envs]
 
 
 def machine() -> dict:
@@ -202,12 +289,21 @@ def main(argv=None) -> int:
     p.add_argument("--preset", default="tiny")
     p.add_argument("--num-envs", type=int, default=2)
     p.add_argument("--chunks", type=int, default=4)
+    p.add_argument("--eval-env", action="store_true",
+                   help="measure the eval env in this process against one in a worker process instead")
+    p.add_argument("--eval-steps", type=int, default=60, help="--eval-env: greedy steps per measurement")
+    p.add_argument("--algo-set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="--overlap: algo settings over the preset's (e.g. train_ratio=32)")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     info = machine()
     print(f"machine: {info}", flush=True)
-    if args.overlap:
+    if args.eval_env:
+        result = {"machine": info, "eval_env": eval_env_speed(args)}
+        info["load_average_after"] = os.getloadavg() if hasattr(os, "getloadavg") else None
+    elif args.overlap:
         result = {"machine": info, "overlap": overlap(args)}
+        info["load_average_after"] = os.getloadavg() if hasattr(os, "getloadavg") else None
     else:
         rows = []
         for label in args.envs:
