@@ -176,6 +176,9 @@ class InProcessEnvs:
 def _quiet_worker() -> None:
     # the learner's process handles Ctrl-C (a checkpoint, then it closes the workers)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from dreamsmooth.envs.quiet import silence_third_party
+
+    silence_third_party()  # also where the worker was not forked from a quiet process (spawn)
     _tensors_by_value(True)  # for good: this process only runs envs
 
 
@@ -183,9 +186,28 @@ def _quiet_worker() -> None:
 # torch.multiprocessing makes multiprocessing pickle a tensor by moving its storage to shared
 # memory and handing that over (a socket connection with an authentication handshake, or a
 # named shared-memory file), which costs more than a pixel env's step. The steps' tensors are
-# small: copying their bytes through the pipe is several times cheaper. Workers pickle by value
-# for good; the learner only while it talks to them (WorkerEnvs._call), so that nothing else in
-# its process changes.
+# small: copying their bytes through the pipe is several times cheaper. A plain CPU tensor is
+# pickled as its bytes, dtype and shape (torch's own tensor pickling rebuilds each tensor through
+# its storage and a fake-mode check, several times slower for a step's ten small tensors); other
+# tensors keep torch's pickling, with their storages by value. Workers pickle by value for good;
+# the learner only while it talks to them (WorkerEnvs._call), so that nothing else in its process
+# changes.
+def _tensor_from_bytes(data: bytes, dtype: torch.dtype, shape: tuple) -> torch.Tensor:
+    if not data:
+        return torch.empty(shape, dtype=dtype)
+    return torch.frombuffer(bytearray(data), dtype=torch.uint8).view(dtype).reshape(shape)
+
+
+def _reduce_tensor(tensor: torch.Tensor):
+    if (type(tensor) is not torch.Tensor or tensor.device.type != "cpu" or tensor.layout != torch.strided
+            or tensor.requires_grad or tensor.is_quantized):
+        return tensor.__reduce_ex__(2)  # torch's pickling (its storage by value, below)
+    flat = tensor.resolve_conj().resolve_neg().reshape(-1)
+    if flat.stride(0) != 1:  # an expanded one-element tensor (stride 0) is "contiguous" but not packed
+        flat = torch.empty(flat.shape, dtype=flat.dtype).copy_(flat)
+    return _tensor_from_bytes, (flat.view(torch.uint8).numpy().tobytes(), tensor.dtype, tuple(tensor.shape))
+
+
 def _untyped_from_bytes(data: bytes):
     return torch.frombuffer(bytearray(data), dtype=torch.uint8).untyped_storage() if data else torch.UntypedStorage(0)
 
@@ -231,6 +253,7 @@ def _tensors_by_value(on: bool, saved: dict | None = None) -> dict:
     before = dict(reducers)
     for cls in _torch_reduced(reducers):
         reducers.pop(cls, None)
+    reducers[torch.Tensor] = _reduce_tensor
     reducers[torch.UntypedStorage] = _reduce_untyped
     reducers[torch.TypedStorage] = _reduce_typed
     return before
@@ -295,8 +318,10 @@ class WorkerEnvs:
         k = self.per_worker
         fns = [functools.partial(worker_envs, self.name, self.options, self.seed_lists[w * k:(w + 1) * k])
                for w in range(self.workers)]
+        # consolidate=False: each step's few small tensors are pickled one by one, by value
+        # (_reduce_tensor), cheaper than packing them into one storage first on both sides
         parallel = ParallelEnv(self.workers, fns, mp_start_method=self.start_method, use_buffers=False,
-                               metadata_from_workers=True, shutdown_timeout=5.0, daemon=True,
+                               consolidate=False, metadata_from_workers=True, shutdown_timeout=5.0, daemon=True,
                                num_threads=torch.get_num_threads())  # the learner's threads stay as set
         self._parallel = parallel
         parallel.BATCHED_PIPE_TIMEOUT = self.step_timeout  # the learner's deadline on each reset/step
