@@ -744,3 +744,85 @@ def test_a_checkpoint_of_the_torchrl_loss_layout_is_refused_clearly():
     state["loss"] = state.pop("sac")
     with pytest.raises(ValueError, match="'sac'.*start a new run"):
         agent.load_state_dict(state)
+
+
+# ---------------------------------------------------------------------------- hand-written passes
+@pytest.mark.parametrize("beta", [0.0, 0.5])
+def test_the_hand_written_backward_is_autograds_gradient_of_the_loss(beta):
+    """GaussianEnsemble.backward (the hidden layers' written-out passes into reused buffers, the
+    loss's gradient at the output by hand) sets every .grad to plain autograd's gradient of
+    ``loss`` (float64, so that the comparison is tight); calling it again overwrites the gradients
+    (no accumulation), and a batch of another size gets buffers of its own."""
+    torch.manual_seed(0)
+    model = GaussianEnsemble(5, 4, ensemble_size=3, num_elites=2, hidden=16, layers=3, weight_decay=1e-4,
+                             nll_beta=beta).double()
+    with torch.no_grad():
+        model.max_logvar.uniform_(-1.0, 1.0)  # bounds that clip: both softplus terms carry gradient
+        model.min_logvar.uniform_(-2.0, -1.0)
+    params = list(model.parameters())
+    for n in (11, 11, 4):
+        x, y = torch.randn(3, n, 5, dtype=torch.float64), 3 * torch.randn(3, n, 4, dtype=torch.float64)
+        expected = torch.autograd.grad(model.loss(x, y), params)
+        reward_nll = float(model.last_reward_nll)
+        loss = model.backward(x, y)
+        assert loss == pytest.approx(float(model.loss(x, y)), rel=1e-12)
+        assert float(model.last_reward_nll) == pytest.approx(reward_nll, rel=1e-12)
+        for (name, p), g in zip(model.named_parameters(), expected):
+            torch.testing.assert_close(p.grad, g, rtol=1e-10, atol=1e-12, msg=name)
+
+
+def test_tanh_normal_rsample_is_torchrls_tanh_normal_draw():
+    """tanh_normal_rsample against torchrl's TanhNormal.rsample_and_log_prob on the same normal
+    draws: actions, log-probabilities and their gradients in loc and scale, also where tanh
+    saturates (loc +-12: the clamp at 1 - resolution is active)."""
+    from torchrl.modules import TanhNormal
+    from dreamsmooth.backends.mbpo.sac import tanh_normal_rsample
+    torch.manual_seed(0)
+    loc = torch.cat([torch.randn(6, 3), torch.tensor([[12.0, -12.0, 0.0]])]).requires_grad_(True)
+    scale = (torch.rand(7, 3) + 0.1).requires_grad_(True)
+    w = torch.randn(7, 3)
+    results = []
+    for draw in (lambda: tanh_normal_rsample(loc, scale),
+                 lambda: TanhNormal(loc, scale, low=-torch.ones(3), high=torch.ones(3)).rsample_and_log_prob()):
+        torch.manual_seed(3)
+        action, logp = draw()
+        grads = torch.autograd.grad((action * w).sum() + logp.sum(), [loc, scale])
+        results.append((action, logp, *grads))
+    clamped = torch.tensor(1.0 - torch.finfo(torch.float32).resolution)  # tanh(+-12 + noise) rounds to +-1
+    assert torch.equal(results[0][0].detach()[6, :2].abs(), clamped.expand(2))
+    for name, mine, theirs in zip(("action", "log_prob", "d/d loc", "d/d scale"), *results):
+        torch.testing.assert_close(mine, theirs, msg=name)
+
+
+def test_sac_gradients_against_the_hand_written_losses():
+    """The gradient of the summed SAC losses (Q's first layer split into the observations' share,
+    used by both Q passes, and the actions' part) in every actor, Q and alpha parameter equals
+    autograd's on SAC's formulas written out (per-member F.linear on [obs, action], the tanh
+    Gaussian's density by hand, the same normal draws), the actor's Q weights held constant."""
+    torch.manual_seed(0)
+    sac = _tiny_sac()
+    with torch.no_grad():
+        for p in sac.q_target.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    n = 9
+    obs, action, next_obs = torch.randn(n, 3), torch.rand(n, 2) * 2 - 1, torch.randn(n, 3)
+    reward, terminated = torch.randn(n, 1), torch.tensor([[False], [True]] * 4 + [[False]])
+    params = [*sac.actor_net.parameters(), *sac.q.parameters(), sac.log_alpha]
+    torch.manual_seed(5)
+    out = sac.losses(obs, action, reward, next_obs, terminated)
+    mine = torch.autograd.grad(out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"], params)
+    torch.manual_seed(5)
+    eps_next, eps = torch.randn(n, 2), torch.randn(n, 2)
+    alpha = sac.log_alpha.detach().exp()
+    with torch.no_grad():
+        a2, logp2 = _tanh_gaussian_by_hand(sac.actor_net, next_obs, eps_next)
+        v2 = (_q_by_hand(sac.q_target, next_obs, a2) - alpha * logp2).min(0).values
+        y = reward[:, 0] + 0.9 * (1 - terminated[:, 0].float()) * v2
+    loss_q = ((_q_by_hand(sac.q, obs, action) - y) ** 2).sum(0).mean()
+    a1, logp1 = _tanh_gaussian_by_hand(sac.actor_net, obs, eps)
+    frozen = copy.deepcopy(sac.q).requires_grad_(False)
+    loss_actor = (alpha * logp1 - _q_by_hand(frozen, obs, a1).min(0).values).mean()
+    loss_alpha = (-sac.log_alpha * (logp1.detach() - 2.0)).mean()
+    theirs = torch.autograd.grad(loss_actor + loss_q + loss_alpha, params)
+    for i, (g_mine, g_theirs) in enumerate(zip(mine, theirs)):
+        torch.testing.assert_close(g_mine, g_theirs, rtol=1e-5, atol=1e-6, msg=f"parameter {i}")

@@ -81,7 +81,8 @@ class Mbpo:
             nll_beta=float(p.model_nll_beta)).to(self.device)
         width, depth = int(p.sac_hidden), int(p.sac_layers)
         actor_net = nn.Sequential(MLP(in_features=obs_dim, out_features=2 * action_dim, num_cells=[width] * depth,
-                                      activation_class=nn.ReLU), NormalParamExtractor())
+                                      activation_class=nn.ReLU, activation_kwargs={"inplace": True}),
+                                  NormalParamExtractor())  # in place: a linear layer's backward needs its input only
         self.actor = ProbabilisticActor(
             TensorDictModule(actor_net, in_keys=[OBS_KEY], out_keys=["loc", "scale"]),
             in_keys=["loc", "scale"], distribution_class=TanhNormal,
@@ -227,11 +228,10 @@ class Mbpo:
         model buffer: the buffer fields (``observation``, ``action``, ``reward [N, 1]``,
         ``next_observation``, ``terminated [N, 1]``)."""
         b = int(self.p.batch_size)
-        flat = batch.reshape(-1)
-        n_real = min(int(round(float(self.p.real_ratio) * b)), flat.shape[0])
+        n_real = min(int(round(float(self.p.real_ratio) * b)), batch.numel())
         if len(self.model_data) == 0:
-            n_real = flat.shape[0]
-        real = _fields(flat[:n_real])
+            n_real = batch.numel()
+        real = {k: v[:n_real] for k, v in _fields(batch).items()}  # tensors sliced, not the TensorDict
         model = self.model_data.sample(b - n_real) if b > n_real else None
         return {k: torch.cat([real[k], model[k]]) if model is not None else real[k] for k in real}
 
@@ -268,14 +268,15 @@ class Mbpo:
 
 
 def _fields(td: TensorDictBase) -> dict[str, torch.Tensor]:
-    """The buffer fields of flat loop transitions (the smoothed ``("next", "reward")``)."""
+    """The buffer fields of loop transitions of any batch shape, flattened to ``[N, ...]`` (the
+    smoothed ``("next", "reward")``)."""
     r = td.get(("next", "reward"))
     term = td.get(("next", "terminated"), None)
     if term is None:
         term = torch.zeros(r.shape, dtype=torch.bool, device=r.device)
-    return {"observation": td.get(OBS_KEY).float(), "action": td.get("action").float(),
-            "reward": r.float().reshape(-1, 1), "next_observation": td.get(("next", OBS_KEY)).float(),
-            "terminated": term.reshape(-1, 1)}
+    vec = lambda x: x.reshape(-1, x.shape[-1]).float()  # noqa: E731
+    return {"observation": vec(td.get(OBS_KEY)), "action": vec(td.get("action")), "reward": r.float().reshape(-1, 1),
+            "next_observation": vec(td.get(("next", OBS_KEY))), "terminated": term.reshape(-1, 1)}
 
 
 def _plain(p: dict) -> dict:

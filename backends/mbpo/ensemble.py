@@ -41,6 +41,8 @@ from torch.nn import functional as F
 from dreamsmooth.backends.common import interrupt, progress
 from dreamsmooth.backends.common.metrics import MODEL_LOSS, REWARD_LOSS
 
+from .backprop import SiluMlpBackprop
+
 
 class EnsembleLinear(nn.Module):
     """``E`` independent linear layers applied to ``[E, N, in]`` in one batched matmul."""
@@ -82,6 +84,7 @@ class GaussianEnsemble(nn.Module):
         for name, dim in (("in_std", in_dim), ("out_std", out_dim)):
             self.register_buffer(name, torch.ones(dim))
         self.register_buffer("elites", torch.arange(num_elites))
+        self._backprop: dict = {}  # train_step's buffers, by minibatch shape
         # fused: Adam's one-pass kernel (torch has it for the project's devices, CPU and CUDA)
         self.optimizer = torch.optim.Adam(self._param_groups(), lr=lr, fused=True)
 
@@ -98,7 +101,11 @@ class GaussianEnsemble(nn.Module):
             h = layer(h)
             if i < len(self.layers) - 1:
                 h = F.silu(h)
-        mean, raw = h.chunk(2, dim=-1)
+        return self._mean_logvar(h)
+
+    def _mean_logvar(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The last layer's output ``[E, N, 2 * out_dim]`` as the mean and the bounded log-variance."""
+        mean, raw = out.chunk(2, dim=-1)
         logvar = self.max_logvar - F.softplus(self.max_logvar - raw)
         logvar = self.min_logvar + F.softplus(logvar - self.min_logvar)
         return mean, logvar
@@ -121,7 +128,9 @@ class GaussianEnsemble(nn.Module):
     # ------------------------------------------------------------------ training
     def loss(self, xn: torch.Tensor, yn: torch.Tensor) -> torch.Tensor:
         """Training loss on normalised ``xn [E, N, in]``, ``yn [E, N, out]``."""
-        mean, logvar = self._forward_normalised(xn)
+        return self._nll(*self._forward_normalised(xn), yn)
+
+    def _nll(self, mean: torch.Tensor, logvar: torch.Tensor, yn: torch.Tensor) -> torch.Tensor:
         nll = ((mean - yn) ** 2) * torch.exp(-logvar) + logvar
         if self.nll_beta > 0.0:
             nll = nll * torch.exp(self.nll_beta * logvar).detach()
@@ -132,11 +141,61 @@ class GaussianEnsemble(nn.Module):
 
     def train_step(self, xn: torch.Tensor, yn: torch.Tensor) -> float:
         """One Adam step on the minibatch ``xn [E, N, in]``, ``yn [E, N, out]`` (normalised); its loss."""
-        loss = self.loss(xn, yn)
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+        loss = self.backward(xn, yn)
         self.optimizer.step()
-        return float(loss.detach())
+        return loss
+
+    def backward(self, xn: torch.Tensor, yn: torch.Tensor) -> float:
+        """Set every parameter's ``.grad`` to the gradient of :meth:`loss` on ``xn [E, N, in]``,
+        ``yn [E, N, out]`` (overwritten, not accumulated); the loss. The hidden layers' two passes
+        are :class:`.backprop.SiluMlpBackprop`'s (reused buffers, the forward's sigmoid reused),
+        the loss's gradient at the last layer's output :meth:`_loss_and_output_grad`'s."""
+        key = (tuple(xn.shape), xn.dtype, xn.device)
+        if key not in self._backprop:
+            if len(self._backprop) >= 2:  # fit's two shapes: the minibatch and an epoch's last one
+                self._backprop.pop(next(iter(self._backprop)))
+            self._backprop[key] = SiluMlpBackprop(self.layers, xn.shape, xn.dtype, xn.device)
+        backprop = self._backprop[key]
+        loss, grad_out, self.max_logvar.grad, self.min_logvar.grad = self._loss_and_output_grad(backprop.forward(xn), yn)
+        backprop.backward(grad_out)
+        return float(loss)
+
+    @torch.no_grad()
+    def _loss_and_output_grad(self, out: torch.Tensor, yn: torch.Tensor):
+        """:meth:`loss` from the last layer's output ``out [E, N, 2 D]`` and its gradients by hand:
+        ``(loss, d/d out [E, N, 2 D], d/d max_logvar, d/d min_logvar)``. With ``c = 1 / (N D)``,
+        ``w`` the beta-NLL weight (1 for beta 0, held constant), ``t = (mu - y)^2 exp(-logvar)``,
+        ``a = max - raw``, ``b = max - softplus(a) - min`` (softplus' = sigmoid):
+        ``d/d mu = 2 c w (mu - y) exp(-logvar)``, ``d/d logvar = c w (1 - t)``,
+        ``d/d raw = d/d logvar * sigmoid(b) * sigmoid(a)``,
+        ``d/d max = sum d/d logvar * sigmoid(b) (1 - sigmoid(a)) + 0.01``,
+        ``d/d min = sum d/d logvar * (1 - sigmoid(b)) - 0.01`` (sums over members and rows)."""
+        d = self.out_dim
+        mean, raw = out[..., :d], out[..., d:]
+        a = self.max_logvar - raw
+        b = self.max_logvar - F.softplus(a) - self.min_logvar
+        logvar = self.min_logvar + F.softplus(b)
+        err = mean - yn
+        inv_var = torch.exp(-logvar)
+        t = (err ** 2) * inv_var
+        nll = t + logvar
+        scale = torch.full((), 1.0 / (mean.shape[1] * d), dtype=out.dtype, device=out.device)
+        if self.nll_beta > 0.0:
+            weight = torch.exp(self.nll_beta * logvar)
+            nll = nll * weight
+            scale = scale * weight
+        self.last_reward_nll = nll[..., 0].mean()
+        loss = nll.mean(dim=(1, 2)).sum() + 0.01 * (self.max_logvar.sum() - self.min_logvar.sum())
+        grad_out = torch.empty_like(out)
+        torch.mul(err.mul_(inv_var), 2.0 * scale, out=grad_out[..., :d])
+        grad_logvar = t.neg_().add_(1.0).mul_(scale)
+        sig_b = torch.sigmoid(b)
+        grad_b = grad_logvar * sig_b
+        grad_min = (grad_logvar.sum(dim=(0, 1), keepdim=True) - grad_b.sum(dim=(0, 1), keepdim=True)) - 0.01
+        sig_a = torch.sigmoid(a)
+        torch.mul(grad_b, sig_a, out=grad_out[..., d:])
+        grad_max = (grad_b.sum(dim=(0, 1), keepdim=True) - grad_out[..., d:].sum(dim=(0, 1), keepdim=True)) + 0.01
+        return loss, grad_out, grad_max, grad_min
 
     @torch.no_grad()
     def member_mse(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:

@@ -1,0 +1,76 @@
+"""Forward and backward of an ensemble MLP of batched matmuls, written out, into reused buffers.
+
+Used by :meth:`.ensemble.GaussianEnsemble.train_step` instead of autograd for the hidden layers,
+because at the model's sizes the time outside the matmuls counts: autograd allocates every
+activation and gradient afresh at each step (multi-MB tensors that the allocator hands back to
+the system and faults in again) and SiLU's backward recomputes the sigmoid (an ``exp`` per
+element). Here the activations, their gradients and the weight gradients live in buffers kept
+from step to step (the weight gradients are the parameters' own ``.grad``), and SiLU's backward
+reuses the sigmoid of the forward. The arithmetic is autograd's: ``z = b + h W``,
+``h' = z * sigmoid(z)``; ``dW = h^T dz``, ``db = sum_n dz``, ``dh = dz W^T``,
+``dz = dh' * (s + h' (1 - s))`` with ``s = sigmoid(z)`` (the derivative of ``z * s``; one
+``lerp(s, 1, h')`` pass).
+
+Shapes: ``layers`` are :class:`.ensemble.EnsembleLinear` (weight ``[E, in, out]``, bias
+``[E, 1, out]``); inputs ``[E, N, in]``; SiLU after every layer but the last.
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+class SiluMlpBackprop:
+    """Buffers for one input shape ``[E, N, in]`` of ``layers`` (each layer's pre-activation
+    ``z``, sigmoid ``s`` and output ``h``; one gradient buffer per hidden width) and the two passes.
+    :meth:`forward` keeps what :meth:`backward` needs; the last layer's output (``[E, N, out]``)
+    is returned as a buffer that the next :meth:`forward` overwrites."""
+
+    def __init__(self, layers, x_shape: torch.Size, dtype: torch.dtype, device: torch.device):
+        e, n, _ = x_shape
+        widths = [layer.weight.shape[2] for layer in layers]
+        new = lambda width: torch.empty(e, n, width, dtype=dtype, device=device)  # noqa: E731
+        self.layers = list(layers)
+        self.z = [new(w) for w in widths]  # the last one is the output
+        self.s = [new(w) for w in widths[:-1]]
+        self.h = [new(w) for w in widths[:-1]]
+        self.dh = {w: new(w) for w in widths[:-1]}  # d loss / d h of a hidden layer, by width
+        self.one = torch.ones((), dtype=dtype, device=device)
+        self.x = None
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """The MLP's output ``[E, N, out]`` for ``x [E, N, in]`` (no autograd graph)."""
+        self.x = x
+        h = x
+        with torch.no_grad():
+            for i, layer in enumerate(self.layers):
+                torch.baddbmm(layer.bias, h, layer.weight, out=self.z[i])
+                if i < len(self.layers) - 1:
+                    torch.sigmoid(self.z[i], out=self.s[i])
+                    h = torch.mul(self.z[i], self.s[i], out=self.h[i])
+        return self.z[-1]
+
+    def backward(self, grad_out: torch.Tensor) -> None:
+        """Write the gradients of every weight and bias for ``d loss / d output = grad_out
+        [E, N, out]`` of the last :meth:`forward` into their ``.grad`` (created where missing;
+        overwritten, not accumulated). The hidden outputs and sigmoids are used up."""
+        with torch.no_grad():
+            dz = grad_out
+            for i in range(len(self.layers) - 1, -1, -1):
+                layer = self.layers[i]
+                h_in = self.x if i == 0 else self.h[i - 1]
+                torch.bmm(h_in.transpose(1, 2), dz, out=_grad_buffer(layer.weight))
+                torch.sum(dz, dim=1, keepdim=True, out=_grad_buffer(layer.bias))
+                if i == 0:
+                    break
+                dh = self.dh[h_in.shape[2]]
+                torch.bmm(dz, layer.weight.transpose(1, 2), out=dh)
+                h, s = self.h[i - 1], self.s[i - 1]
+                torch.lerp(s, self.one, h, out=h)  # SiLU's derivative s + h (1 - s), into h's buffer
+                dz = torch.mul(dh, h, out=s)  # the sigmoid is used up: its buffer takes dz
+
+
+def _grad_buffer(p: torch.Tensor) -> torch.Tensor:
+    if p.grad is None:
+        p.grad = torch.empty_like(p)
+    return p.grad
