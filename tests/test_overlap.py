@@ -36,7 +36,7 @@ ENV = {"name": "spike", "options": {"length": 50}}
 CHUNK, NUM_ENVS, RATIO, BURST, SEED_STEPS = 10, 2, 0.125, 10, 100  # 20 agent steps a chunk: 2.5 updates
 
 
-def _cfg(steps=300, workers=0, overlap=True, eval_worker=False, eval_every=0):
+def _cfg(steps=300, workers=0, overlap=True, eval_worker=True, eval_every=0):
     return OmegaConf.create(dict(
         algo={"name": "tdmpc2", "preset": "tiny", "num_envs": NUM_ENVS, "latent_dim": 32, "mlp_dim": 32,
               "enc_dim": 32, "num_samples": 16, "num_elites": 4, "num_pi_trajs": 2, "iterations": 1,
@@ -122,7 +122,7 @@ def _boundaries(acts):
 # ---------------------------------------------------------------------------- the setting
 def test_overlap_and_eval_worker_settings_are_checked():
     env = RunConfig.from_config({"env": {"name": "spike"}}).env
-    assert env.overlap is False and env.eval_worker is False
+    assert env.overlap is False and env.eval_worker is True
     assert RunConfig.from_config({"env": {"name": "spike", "overlap": True}}).env.overlap is True
     for key in ("overlap", "eval_worker"):
         for bad in (1, "yes", "true", 0.0):
@@ -264,3 +264,52 @@ def test_the_eval_env_in_a_worker_gives_the_episodes_of_the_in_process_one():
     finally:
         local.close()
         remote.close()
+
+
+# ---------------------------------------------------------------------------- the pool's send / receive
+def test_step_send_and_recv_give_the_steps_of_step_and_a_dead_worker_fails_at_the_receive():
+    """Work done between ``step_send`` and ``step_recv`` (here: the stepper's ``between``) changes
+    no stored entry, in-process or in workers; a worker killed during the step in flight ends it
+    with the error naming the env and the worker, at the receive."""
+    from dreamsmooth.backends.common.actions import unit_action_env
+    from dreamsmooth.backends.common.collect import EnvStepper
+    from dreamsmooth.backends.common.env_pool import EnvWorkerError, make_pool
+
+    class RandomActions:
+        device = torch.device("cpu")
+
+        def initial_state(self, batch):
+            return None
+
+    calls = []
+
+    def collect(workers, between):
+        torch.manual_seed(3)
+        pool = make_pool("spike", {"length": 12, "terminate": "target"}, 7, 2, workers,
+                         lambda e: unit_action_env(e, True))
+        stepper = EnvStepper(pool, RandomActions(), ["observation"], RewardSmoother(kernel="gaussian", sigma=2.0))
+        out = [stepper.collect(15, random_policy=True, between=between)[0] for _ in range(2)]
+        return pool, [torch.cat([c[i] for c in out]) for i in range(2)]
+
+    ref_pool, ref = collect(0, None)
+    ref_pool.close()
+    for workers in (0, 2):
+        pool, got = collect(workers, lambda left: calls.append((workers, left)) or torch.ones(64, 64) @ torch.ones(64, 64))
+        for a, b in zip(ref, got):
+            for key in a.keys(True, True):
+                assert torch.equal(a.get(key), b.get(key)), (workers, key)
+        if workers:
+            tds = pool.reset([0, 1])
+            for i, td in enumerate(tds):
+                td.set("action", pool.rand_action(i, td))
+            pool.step_send(tds)
+            with pytest.raises(RuntimeError, match="a step is already in flight"):
+                pool.step_send(tds)
+            import os
+            os.kill(pool.worker_processes()[1].pid, signal.SIGKILL)
+            with pytest.raises(EnvWorkerError, match=r"env worker 1 \(pid \d+\) of 'spike' stopped"):
+                pool.step_recv()
+        pool.close()
+    # between(steps left) at every lockstep step: 15, 14, ..., 1 per collect call
+    assert [left for w, left in calls if w == 0] == list(range(15, 0, -1)) * 2
+    assert [left for w, left in calls if w == 2] == list(range(15, 0, -1)) * 2

@@ -64,15 +64,16 @@ class EnvConfig:
     process, ``N`` (dividing ``algo.num_envs``), or ``"auto"``; the stored steps do not depend on it.
     ``overlap``: run the updates the update ratio owes after a chunk while the next chunk's envs
     step (:mod:`.loop`: one chunk of data lag, the same update count at every chunk's end).
-    ``eval_worker``: with ``workers`` >= 1, the evaluation env steps in a worker process of its
-    own (:func:`.env_pool.make_eval_env`); the evaluation's results do not depend on it."""
+    ``eval_worker`` (default true): with ``workers`` >= 1, the evaluation env steps in a worker
+    process of its own (:func:`.env_pool.make_eval_env`); the evaluation's results do not depend
+    on it."""
 
     name: str
     options: dict = field(default_factory=dict)
     record_state: bool = False
     workers: int | str = 0
     overlap: bool = False
-    eval_worker: bool = False
+    eval_worker: bool = True
 
     def make_options(self) -> dict:
         """The options :func:`.loop.make_env` takes: ``options`` plus ``record_state`` when set."""
@@ -173,8 +174,8 @@ class RunConfig:
             raise ValueError(f"env: unknown keys {unknown}; allowed: name, options, record_state, workers, overlap, "
                              "eval_worker")
         flags = {}
-        for key in ("overlap", "eval_worker"):
-            flags[key] = False if env.get(key) is None else env[key]
+        for key, default in (("overlap", False), ("eval_worker", True)):
+            flags[key] = default if env.get(key) is None else env[key]
             if not isinstance(flags[key], bool):
                 raise ValueError(f"env.{key}: expected true or false, got {flags[key]!r}")
         workers = 0 if env.get("workers") is None else env["workers"]

@@ -20,12 +20,12 @@ returns; :meth:`WorkerEnvs.step_recv` waits for it. In-process envs step at the 
 rendering context belongs to the thread that made it), so both give the same steps, in the same
 order relative to the updates (``benchmarks/speed/env_workers.py --overlap`` measures the time saved).
 
-The evaluation env (:func:`make_eval_env`) steps in the learner's process, or with
-``env.eval_worker`` (and ``env.workers`` >= 1) in a worker process of its own (:class:`WorkerEnv`,
-the same seed, the same episodes); a video of the env's ``render_rgb()`` keeps it in the learner's
-process. An evaluation is sequential (each action needs the last observation), so the worker only
-adds the pipes' round trip (``benchmarks/speed/env_workers.py --eval-env``); it keeps the eval env's
-rendering context out of the learner's process.
+The evaluation env (:func:`make_eval_env`): with ``env.workers`` >= 1 it steps in a worker process
+of its own (:class:`WorkerEnv`: the same seed, the same episodes), unless ``env.eval_worker`` is
+false or the video is the env's ``render_rgb()``; with ``workers=0`` in the learner's process. An
+evaluation is sequential (each action needs the last observation): the worker adds the pipes'
+round trip to each step and keeps the eval env's rendering context out of the learner's process
+(``benchmarks/speed/env_workers.py --eval-env`` compares the two).
 
 A script that trains with ``env.workers`` must guard its entry point (``if __name__ ==
 "__main__":``): every worker process imports the main script again, as multiprocessing does.

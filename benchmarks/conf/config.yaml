@@ -18,8 +18,8 @@ env:
                              # where the machine has more cores than envs, else 0. The stored steps are the same.
   overlap: false             # true: the updates owed after a chunk run while the next chunk's envs step
                              # (backends/common/loop.py): one chunk of data lag, the same update count per chunk
-  eval_worker: false         # true (with workers >= 1): the eval env steps in a worker process of its own;
-                             # the same eval results
+  eval_worker: true          # with workers >= 1: the eval env steps in a worker process of its own (false: in
+                             # this process); the same eval results
   record_state: false        # also store the env's state vector beside the pixels, unseen by the agent
                              # (backends/common/record_state.py): a teacher run for benchmarks/export_demos.py
 replay:                      # replay options of every backend (backends/common/sparse_sampler.py)

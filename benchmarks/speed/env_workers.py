@@ -17,7 +17,9 @@ Worker start-up (the forkserver's imports, the envs' construction) is measured a
 loop's: the chunk's updates run while the workers step), per collection chunk of a real agent
 (``--algo``, ``--preset``, ``--num-envs`` envs in as many workers): the chunk's wall time without
 overlap (its steps, then its updates) and with it, in turn, and the envs alone; the time saved,
-as a share of the env time and of the update time, is what the overlap hid::
+as a share of the env time and of the update time, is what the overlap hid. With overlap the
+updates' own time is measured too: the rest of the chunk is the collection left exposed, and the
+updates' time against the one without overlap says what the envs' workers took from them::
 
     python benchmarks/speed/env_workers.py --overlap --envs hand-pixel robodesk-pixel --chunks 3 --json overlap.json
 
@@ -178,12 +180,14 @@ def _overlap_env(label: str, args) -> dict:
         store(parts)
         # with overlap (env.overlap=true): the updates run during the chunk's steps, the loop's
         # share per lockstep step (ceil(owed / steps left)), the envs stepping in their workers
-        owed = [k]
+        owed, t_updates = [k], [0.0]
 
         def during_step(steps_left: int) -> None:
+            t = time.perf_counter()
             for _ in range(-(-owed[0] // steps_left)):
                 update()
                 owed[0] -= 1
+            t_updates[0] += time.perf_counter() - t
 
         t0 = time.perf_counter()
         parts, _ = stepper.collect(chunk, random_policy=False, between=during_step)
@@ -195,11 +199,13 @@ def _overlap_env(label: str, args) -> dict:
         store(stepper.collect(chunk, random_policy=True)[0])
         t_env = time.perf_counter() - t0
         rows.append({"updates": k, "off_collect_s": t_collect, "off_update_s": t_off - t_collect, "off_s": t_off,
-                     "on_s": t_on, "env_s": t_env})
+                     "on_s": t_on, "on_update_s": t_updates[0], "on_exposed_s": t_on - t_updates[0], "env_s": t_env})
         print(f"{label} chunk {c}: {k} updates; no overlap {t_off:6.2f} s (collect {t_collect:.2f} + updates "
-              f"{t_off - t_collect:.2f}); overlap {t_on:6.2f} s; envs alone {t_env:.2f} s", flush=True)
+              f"{t_off - t_collect:.2f}); overlap {t_on:6.2f} s (updates {t_updates[0]:.2f} + the rest "
+              f"{t_on - t_updates[0]:.2f}); envs alone {t_env:.2f} s", flush=True)
     pool.close()
-    tot = {key: sum(r[key] for r in rows) for key in ("off_s", "on_s", "off_collect_s", "off_update_s", "env_s")}
+    tot = {key: sum(r[key] for r in rows)
+           for key in ("off_s", "on_s", "off_collect_s", "off_update_s", "on_update_s", "on_exposed_s", "env_s")}
     saved = tot["off_s"] - tot["on_s"]
     out = {"env": label, "name": name, "options": options, "algo": args.algo, "preset": args.preset,
            "algo_set": list(args.algo_set), "num_envs": n,
@@ -212,7 +218,9 @@ def _overlap_env(label: str, args) -> dict:
           f"{tot['off_s']:.1f} s (envs alone {tot['env_s']:.1f} s, updates {tot['off_update_s']:.1f} s), overlap "
           f"{tot['on_s']:.1f} s: {saved:.1f} s saved (x{out['speedup']:.3f}) = "
           f"{100 * out['hidden_fraction_of_env_time']:.0f}% of the env time, "
-          f"{100 * out['hidden_fraction_of_update_time']:.0f}% of the update time", flush=True)
+          f"{100 * out['hidden_fraction_of_update_time']:.0f}% of the update time; the collection outside the "
+          f"updates {tot['off_collect_s']:.1f} -> {tot['on_exposed_s']:.1f} s, the updates {tot['off_update_s']:.1f} -> "
+          f"{tot['on_update_s']:.1f} s while the envs step", flush=True)
     return out
 
 
