@@ -52,7 +52,7 @@ hydra:
     config:
       override_dirname:
         # keys that do not change what a run computes (and algo/env, already in the path)
-        exclude_keys: [algo, env, env.workers, steps, device, logger, video, threads, progress, plot, resume, eval_episodes, checkpoint_every, checkpoint_minutes, log_every]
+        exclude_keys: [algo, env, env.workers, env.eval_worker, steps, device, logger, video, threads, progress, plot, resume, eval_episodes, checkpoint_every, checkpoint_minutes, log_every]
   run:
     # deterministic, so that starting the same command again resumes the run: runs/<algo>/<env>/<name>, the
     # name from the overridden keys (seed-1_smooth-gaussian; "default": none), every part a safe file name
