@@ -28,6 +28,10 @@ behaviour of jannerm/mbpo (``mbpo/models/bnn.py``, ``constructor.py``) and faceb
   ``patience`` epochs without any member improving (or ``max_epochs``), the snapshots are restored
   and the ``num_elites`` members with the lowest held-out MSE become the elites
   (:meth:`select_elites`). The model is trained further (warm start) at every call, as MBPO does.
+* :meth:`train_step` computes the gradient of :meth:`loss` without autograd: the hidden layers'
+  passes are written out into buffers reused from step to step (:mod:`.backprop`) and the loss's
+  gradient at the last layer's output is written by hand (:meth:`_loss_and_output_grad`); the
+  same gradients as autograd's (``tests/test_mbpo.py``), in less time at the model's sizes.
 """
 
 from __future__ import annotations

@@ -104,7 +104,10 @@ class QEnsemble(nn.Module):
         for i in range(1, len(self.layers)):
             h = F.relu(h, inplace=True)  # the matmul's backward does not need its output
             w, b = self._weights(i, frozen)
-            h = torch.baddbmm(b, h, w)
+            if i < len(self.layers) - 1:
+                h = torch.baddbmm(b, h, w)
+            else:  # one output: a product and a sum, whose backward is cheaper than a width-1 matmul's
+                h = (h * w.transpose(1, 2)).sum(-1, keepdim=True) + b
         return h.squeeze(-1)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor, *, frozen: bool = False) -> torch.Tensor:

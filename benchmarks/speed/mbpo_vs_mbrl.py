@@ -7,14 +7,16 @@ Two costs per configuration and thread count, each the median over ``--repeats``
 * **model step**: one minibatch step of the probabilistic ensemble (E=7 members, 4 hidden SiLU
   layers, Gaussian NLL with learned log-variance bounds on ``[E, B=256, in]`` bootstrapped batches,
   Adam lr 1e-3 with L2 weight decay). Ours: :meth:`GaussianEnsemble.train_step`, the call
-  :meth:`~GaussianEnsemble.fit` makes per minibatch (loss, backward, fused Adam whose parameter
-  groups carry the per-layer decays, ``float(loss)``). mbrl-lib: ``GaussianMLP.update(x, optimizer,
+  :meth:`~GaussianEnsemble.fit` makes per minibatch (loss and its gradient by the written-out
+  passes of :mod:`dreamsmooth.backends.mbpo.backprop`, fused Adam whose parameter groups carry the
+  per-layer decays, ``float(loss)``). mbrl-lib: ``GaussianMLP.update(x, optimizer,
   target)`` (what its ``ModelTrainer`` calls per batch: loss, backward, the gradient norm, Adam step,
   ``loss.item()``), ``torch.optim.Adam(weight_decay=5e-5)`` as its MBPO configs.
 * **SAC update**: one SAC gradient step on a batch of 256 (2 Qs with target networks, tanh Gaussian
   actor, automatic entropy, target update every step). Ours: :meth:`Mbpo.sac_step` on a loop batch,
   as training calls it: ``real_ratio`` of the batch real and the rest sampled from the model buffer,
-  :class:`~dreamsmooth.backends.mbpo.sac.Sac`'s one backward and three Adam steps. mbrl-lib: the
+  :class:`~dreamsmooth.backends.mbpo.sac.Sac`'s one backward and one fused Adam step over the
+  actor, Q and alpha parameters, then the soft target update. mbrl-lib: the
   bundled ``pytorch_sac_pranz24.SAC.update_parameters`` sampling its own ``ReplayBuffer`` (as its
   MBPO does), ``target_update_interval=1``: critic backward and step, actor backward and step, alpha
   backward and step, soft update.
