@@ -21,8 +21,9 @@ import torch
 
 
 class SiluMlpBackprop:
-    """Buffers for one input shape ``[E, N, in]`` of ``layers`` (each layer's pre-activation
-    ``z``, sigmoid ``s`` and output ``h``; one gradient buffer per hidden width) and the two passes.
+    """Buffers for one input shape ``[E, N, in]`` of ``layers`` (each layer's output ``h``, which
+    first holds its pre-activation ``z``, and sigmoid ``s``; one gradient buffer per hidden width)
+    and the two passes.
     :meth:`forward` keeps what :meth:`backward` needs; the last layer's output (``[E, N, out]``)
     is returned as a buffer that the next :meth:`forward` overwrites."""
 
@@ -31,9 +32,8 @@ class SiluMlpBackprop:
         widths = [layer.weight.shape[2] for layer in layers]
         new = lambda width: torch.empty(e, n, width, dtype=dtype, device=device)  # noqa: E731
         self.layers = list(layers)
-        self.z = [new(w) for w in widths]  # the last one is the output
+        self.h = [new(w) for w in widths]  # each layer's z, then (hidden layers) its output z * s in place
         self.s = [new(w) for w in widths[:-1]]
-        self.h = [new(w) for w in widths[:-1]]
         self.dh = {w: new(w) for w in widths[:-1]}  # d loss / d h of a hidden layer, by width
         self.one = torch.ones((), dtype=dtype, device=device)
         self.x = None
@@ -44,11 +44,11 @@ class SiluMlpBackprop:
         h = x
         with torch.no_grad():
             for i, layer in enumerate(self.layers):
-                torch.baddbmm(layer.bias, h, layer.weight, out=self.z[i])
+                h = torch.baddbmm(layer.bias, h, layer.weight, out=self.h[i])
                 if i < len(self.layers) - 1:
-                    torch.sigmoid(self.z[i], out=self.s[i])
-                    h = torch.mul(self.z[i], self.s[i], out=self.h[i])
-        return self.z[-1]
+                    torch.sigmoid(h, out=self.s[i])
+                    h.mul_(self.s[i])  # z is not needed any more: the backward uses s and h only
+        return h
 
     def backward(self, grad_out: torch.Tensor) -> None:
         """Write the gradients of every weight and bias for ``d loss / d output = grad_out
