@@ -786,12 +786,16 @@ def test_tanh_normal_rsample_is_torchrls_tanh_normal_draw():
                  lambda: TanhNormal(loc, scale, low=-torch.ones(3), high=torch.ones(3)).rsample_and_log_prob()):
         torch.manual_seed(3)
         action, logp = draw()
-        grads = torch.autograd.grad((action * w).sum() + logp.sum(), [loc, scale])
-        results.append((action, logp, *grads))
+        grads = torch.autograd.grad((action * w).sum() + logp.sum(), [loc, scale], retain_graph=True)
+        # through the clamp too: d action / d loc = 1 - action^2 there (about 2e-6), not 0
+        saturated = torch.autograd.grad(action[6, :2].sum(), loc)[0][6, :2]
+        results.append((action, logp, *grads, saturated))
     clamped = torch.tensor(1.0 - torch.finfo(torch.float32).resolution)  # tanh(+-12 + noise) rounds to +-1
     assert torch.equal(results[0][0].detach()[6, :2].abs(), clamped.expand(2))
     for name, mine, theirs in zip(("action", "log_prob", "d/d loc", "d/d scale"), *results):
         torch.testing.assert_close(mine, theirs, msg=name)
+    assert bool((results[1][4] > 0).all())
+    torch.testing.assert_close(results[0][4], results[1][4], rtol=1e-4, atol=0.0)
 
 
 def test_sac_gradients_against_the_hand_written_losses():
