@@ -2,13 +2,15 @@
 
 Tensors are pickled by value (their bytes, dtype and shape) while the pool talks to its workers:
 every dtype and layout a step can hold must come back equal to the original, owning its memory;
-the worker processes start as quietly as the learner's (no gymnasium-robotics notice).
+the worker processes start as quietly as the learner's (no gymnasium-robotics notice), with their
+share of the cores as software render threads (none where a worker has one core or less).
 """
 
 from __future__ import annotations
 
 import importlib.util
 import os
+import pathlib
 import subprocess
 import sys
 import textwrap
@@ -18,7 +20,8 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from dreamsmooth.backends.common.env_pool import _tensors_by_value
+from dreamsmooth.backends.common.env_pool import (RENDER_THREADS_VAR, _set_render_threads, _tensors_by_value,
+                                                  make_pool, worker_render_threads)
 
 torch.set_num_threads(1)
 
@@ -121,3 +124,51 @@ def test_the_learner_and_its_env_workers_print_no_adroit_notice(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.strip().endswith("done")
     assert NOTICE not in proc.stdout + proc.stderr, proc.stderr[-3000:]
+
+
+# ---------------------------------------------------------------------------- render threads
+def test_worker_render_threads_are_the_workers_share_of_the_cores():
+    assert worker_render_threads(2, cores=2) == 0  # a core each: no render threads
+    assert worker_render_threads(4, cores=2) == 0
+    assert worker_render_threads(2, cores=3) == 0
+    assert worker_render_threads(1, cores=2) == 2
+    assert worker_render_threads(2, cores=16) == 8
+    assert worker_render_threads(3, cores=16) == 5
+
+
+def test_a_render_thread_count_the_user_set_is_kept(monkeypatch):
+    monkeypatch.setenv(RENDER_THREADS_VAR, "3")
+    _set_render_threads(0)
+    assert os.environ[RENDER_THREADS_VAR] == "3"
+    monkeypatch.delenv(RENDER_THREADS_VAR)
+    _set_render_threads(0)
+    assert os.environ[RENDER_THREADS_VAR] == "0"
+
+
+def _render_threads_of(pid: int) -> int:
+    tasks = pathlib.Path(f"/proc/{pid}/task")
+    return sum((t / "comm").read_text().startswith("llvmpipe") for t in tasks.iterdir())
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.skipif(RENDER_THREADS_VAR in os.environ, reason="the user's LP_NUM_THREADS is kept")
+def test_pixel_env_workers_render_with_their_share_of_the_cores():
+    pytest.importorskip("dm_control")
+    name = "dmc-cartpole-balance-pixel"
+    from dreamsmooth.backends.common.loop import make_env
+
+    local = make_env(name, {}, 0)  # this process renders with llvmpipe's default: a thread per core
+    local.reset()
+    if _render_threads_of(os.getpid()) == 0:
+        local.close()
+        pytest.skip("not Mesa's llvmpipe (a GPU, or no render threads)")
+    pool = make_pool(name, {}, 0, 2, 2, lambda e: e)
+    try:
+        pool.reset([0, 1])
+        pids = [p.pid for p in pool.worker_processes()]
+        assert len(pids) == 2
+        assert [_render_threads_of(p) for p in pids] == [worker_render_threads(2)] * 2
+        assert RENDER_THREADS_VAR not in os.environ  # the learner's own setting is unchanged
+    finally:
+        pool.close()
+        local.close()

@@ -173,6 +173,28 @@ class InProcessEnvs:
                 pass
 
 
+#: Mesa's llvmpipe (software OpenGL: MuJoCo's EGL/OSMesa rendering without a GPU) reads its
+#: render thread count from this variable when a process creates its first GL context
+RENDER_THREADS_VAR = "LP_NUM_THREADS"
+
+
+def worker_render_threads(workers: int, cores: int | None = None) -> int:
+    """Render threads for each of ``workers`` env worker processes (``LP_NUM_THREADS``): a worker's
+    share of the ``cores`` (default: the usable cores), or ``0`` (render in the worker's own thread)
+    where that share is one core or less. llvmpipe's default, a thread per core in every process,
+    would give each worker as many render threads as the machine has cores: with a worker per core
+    they only compete with the other workers, and each frame pays their hand-offs."""
+    cores = usable_cores() if cores is None else int(cores)
+    share = cores // max(1, int(workers))
+    return share if share > 1 else 0
+
+
+def _set_render_threads(threads: int | None) -> None:
+    # before the worker's first GL context; LP_NUM_THREADS set by the user (inherited) is kept
+    if threads is not None:
+        os.environ.setdefault(RENDER_THREADS_VAR, str(int(threads)))
+
+
 def _quiet_worker() -> None:
     # the learner's process handles Ctrl-C (a checkpoint, then it closes the workers)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -271,9 +293,12 @@ def worker_env(name: str, options: dict, seeds: Sequence[int]):
     return env
 
 
-def worker_envs(name: str, options: dict, seed_lists: Sequence[Sequence[int]]):
+def worker_envs(name: str, options: dict, seed_lists: Sequence[Sequence[int]], render_threads: int | None = None):
     """A worker's envs: one :func:`worker_env`, or a :class:`~torchrl.envs.SerialEnv` of several
-    (module-level, so that ``functools.partial`` of it pickles for ``spawn``)."""
+    (module-level, so that ``functools.partial`` of it pickles for ``spawn``). ``render_threads``:
+    ``LP_NUM_THREADS`` for this worker's software rendering (:func:`worker_render_threads`),
+    unless the user set it; ``None`` leaves it alone."""
+    _set_render_threads(render_threads)
     _quiet_worker()
     if len(seed_lists) == 1:
         return worker_env(name, options, seed_lists[0])
@@ -315,8 +340,8 @@ class WorkerEnvs:
 
         if self.start_method == "forkserver":
             multiprocessing.get_context("forkserver").set_forkserver_preload(PRELOAD)
-        k = self.per_worker
-        fns = [functools.partial(worker_envs, self.name, self.options, self.seed_lists[w * k:(w + 1) * k])
+        k, threads = self.per_worker, worker_render_threads(self.workers)
+        fns = [functools.partial(worker_envs, self.name, self.options, self.seed_lists[w * k:(w + 1) * k], threads)
                for w in range(self.workers)]
         # consolidate=False: each step's few small tensors are pickled one by one, by value
         # (_reduce_tensor), cheaper than packing them into one storage first on both sides
