@@ -7,7 +7,9 @@ entries included), once with the envs in this process and once with one env per 
 The two are measured in turn, ``--repeats`` times each (in-process, workers, in-process, workers,
 ...), so a change in the machine's load hits both; each measurement steps for ``--seconds`` of
 wall time after a warm-up (and at least ``--min-steps`` lockstep steps); the median is reported.
-Worker start-up (the forkserver's imports, the envs' construction) is measured apart.
+Worker start-up (the forkserver's imports, the envs' construction) is measured apart; each row
+says how many llvmpipe render threads each worker had (``env_pool.worker_render_threads``, or
+``LP_NUM_THREADS`` where set).
 
     python benchmarks/speed/env_workers.py                      # the default set, about 7 minutes idle
     python benchmarks/speed/env_workers.py --envs dmc-cartpole-swingup-pixel --counts 1 2 --seconds 3
@@ -83,7 +85,7 @@ def _obs_keys(env) -> list[str]:
 
 
 def measure(label: str, name: str, options: dict, counts, seconds: float, repeats: int, min_steps: int) -> list[dict]:
-    from dreamsmooth.backends.common.env_pool import make_pool
+    from dreamsmooth.backends.common.env_pool import RENDER_THREADS_VAR, make_pool, worker_render_threads
     from dreamsmooth.backends.common.loop import make_env
 
     rows = []
@@ -111,10 +113,12 @@ def measure(label: str, name: str, options: dict, counts, seconds: float, repeat
                "steps_per_s_in_process": in_proc, "steps_per_s_workers": in_workers,
                "frames_per_s_in_process": in_proc * repeat, "frames_per_s_workers": in_workers * repeat,
                "speedup": in_workers / in_proc, "runs_in_process": speeds[0], "runs_workers": speeds[n],
-               "build_in_process_s": build_local, "start_workers_s": start_workers}
+               "build_in_process_s": build_local, "start_workers_s": start_workers,
+               "worker_render_threads": int(os.environ.get(RENDER_THREADS_VAR, worker_render_threads(n)))}
         rows.append(row)
         print(f"{label:28s} envs={n}  in-process {in_proc * repeat:8.1f} frames/s   {n} workers "
-              f"{in_workers * repeat:8.1f} frames/s   x{row['speedup']:.2f}   (worker start {start_workers:.1f} s)",
+              f"{in_workers * repeat:8.1f} frames/s   x{row['speedup']:.2f}   (worker start {start_workers:.1f} s, "
+              f"{row['worker_render_threads']} render threads each)",
               flush=True)
     return rows
 
@@ -279,7 +283,9 @@ def machine() -> dict:
 
     load = os.getloadavg() if hasattr(os, "getloadavg") else None
     return {"python": sys.version.split()[0], "platform": platform.platform(), "cpus": os.cpu_count(),
-            "load_average_1_5_15": load, "MUJOCO_GL": gl_backend(), "torch": torch.__version__,
+            "load_average_1_5_15": load, "MUJOCO_GL": gl_backend(), "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS"),
+            "usable_cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+            "torch": torch.__version__,
             "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
 
 
