@@ -70,6 +70,7 @@ class Recording:
     def __init__(self, agent, on_update=None):
         self._agent, self._on_update = agent, on_update
         self.acts: list[tuple[int, int]] = []
+        self.eval_acts: list[tuple[int, int]] = []
         self.clock, self.updates = None, 0
 
     def __getattr__(self, name):
@@ -81,8 +82,7 @@ class Recording:
             self._agent.bind_clock(clock)
 
     def act(self, obs, state, explore):
-        if explore:
-            self.acts.append((self.clock.agent_steps, self.clock.updates))
+        (self.acts if explore else self.eval_acts).append((self.clock.agent_steps, self.clock.updates))
         return self._agent.act(obs, state, explore)
 
     def update(self, batch):
@@ -150,6 +150,15 @@ def test_updates_per_stored_step_match_the_ratio_at_every_chunk_boundary(tmp_pat
     total = BURST + math.floor(RATIO * (300 - SEED_STEPS))  # the chunks after the burst's, the last one's too
     assert final["updates"] == agent.updates == total
     assert final["agent_steps"] == 300
+
+
+def test_an_evaluation_sees_the_update_count_it_sees_without_overlap(tmp_path):
+    """Evaluations at 100, 200 and 300 agent steps: with overlap the updates owed are run first, so
+    the agent evaluated has had the ratio's updates for every stored step (as without overlap)."""
+    _, agent = _train(_cfg(eval_every=100), tmp_path / "run")
+    seen = sorted(set(agent.eval_acts))
+    assert [s for s, _ in seen] == [100, 200, 300]
+    assert seen == [(s, BURST + math.floor(RATIO * (s - SEED_STEPS))) for s, _ in seen]
 
 
 @pytest.mark.slow  # two runs with workers (forkserver start, eval worker), about 40 s on an idle 2-core CPU
