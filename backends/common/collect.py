@@ -2,7 +2,9 @@
 
 ``envs``: an env pool of :mod:`.env_pool` (in this process, or in worker processes: the stored
 steps are the same), or a list of envs (an :class:`~.env_pool.InProcessEnvs`). Each lockstep
-step resets the envs whose episode ended (only those), then steps all envs at once.
+step resets the envs whose episode ended (only those), then steps all envs at once; with
+``collect(between=...)`` (the loop's ``env.overlap``) it sends the step, runs ``between`` (updates)
+while the envs step, then receives it.
 
 A plain ``env.step`` loop rather than torchrl's ``Collector``: the agents are recurrent (DreamerV3's
 RSSM state, TD-MPC's warm-started MPPI mean) and their state lives here, per env, between chunks;
