@@ -123,7 +123,7 @@ class TrainSpec:
       computes it): ``length + 2`` stored entries with one env, ``num_envs * (length + 2 +
       future_radius)`` with several (the smoothing transform holds back each stream's newest
       ``future_radius`` steps).
-    - ``collect_steps``: agent steps of each env per collection chunk (updates follow each chunk).
+    - ``collect_steps``: agent steps of each env per collection chunk (updates follow each chunk; with ``env.overlap`` they run during the next chunk's steps).
     - ``num_envs``: envs stepped in lockstep (each its own replay stream).
     - ``storage``: ``"memory"`` (torchrl ``LazyTensorStorage``) or ``"memmap"``
       (``LazyMemmapStorage`` under the run dir, for replays larger than RAM).
