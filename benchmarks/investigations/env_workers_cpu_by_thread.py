@@ -8,6 +8,10 @@ PROBE_PE='{"consolidate": false}' overrides ParallelEnv keyword arguments.
 """
 import os, sys, time, pathlib
 import torch
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import env_worker_probe as probe  # noqa: E402
+
 torch.set_num_threads(1)
 CLK = os.sysconf("SC_CLK_TCK")
 
@@ -38,11 +42,7 @@ def main():
     from dreamsmooth.backends.common.env_pool import make_pool
     from dreamsmooth.backends.common.collect import EnvStepper
     from dreamsmooth import RewardSmoother
-    class RA:
-        device = torch.device("cpu")
-        def initial_state(self, b): return None
-    from dreamsmooth.backends.common.loop import make_env
-    probe = make_env(name, opts, 0); keys = [k for k in ("pixels", "observation") if k in probe.observation_spec.keys()]; probe.close()
+    keys, _ = probe.env_layout(name, opts)
     me = os.getpid()
     import json, torchrl.envs as TE
     over = json.loads(os.environ.get("PROBE_PE", "{}"))
@@ -54,7 +54,7 @@ def main():
         print("ParallelEnv overrides", over)
     for workers in modes:
         pool = make_pool(name, opts, 0, n, workers, lambda e: e)
-        st = EnvStepper(pool, RA(), keys, RewardSmoother(kernel="none"))
+        st = EnvStepper(pool, probe.NoAgent(), keys, RewardSmoother(kernel="none"))
         st.collect(3, random_policy=True)
         pids = [p.pid for p in pool.worker_processes()] if workers else []
         b = {p: threads_cpu(p) for p in [me] + pids}
