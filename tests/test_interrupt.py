@@ -100,6 +100,19 @@ def test_a_signal_is_a_request_and_a_later_second_one_stops_at_once(monkeypatch)
     assert not interrupt.requested() and signal.getsignal(signal.SIGINT) is before
 
 
+def test_update_means_carry_the_checkpointed_sums():
+    """A log row's update means: over the rows since the last log row plus what a checkpoint
+    carried over (a stop inside the updates), non-finite values and None left out; hand-computed."""
+    from dreamsmooth.backends.common.loop import _mean, _sums
+
+    before = [{"loss": torch.tensor(1.0), "kl": 4.0}, {"loss": 2.0, "kl": float("nan")}]
+    carried = _sums(before)
+    assert carried == {"loss": [3.0, 2], "kl": [4.0, 1]}
+    after = [{"loss": 6.0, "kl": None}, {"loss": float("inf"), "kl": 2.0}]
+    assert _mean(after, carried) == {"loss": 3.0, "kl": 3.0}  # (1 + 2 + 6) / 3, (4 + 2) / 2
+    assert _mean(after) == {"loss": 6.0, "kl": 2.0} and _mean([]) == {}
+
+
 def test_rates_are_over_the_recent_window_not_the_run():
     w = progress._Window(10.0)
     w.reset(0, now=0.0)
@@ -209,6 +222,10 @@ def check_burst_stop_and_resume(tmp_path, algo, phase):
     state = checkpoint.load(run_dir)
     owed = state["schedules"]["ratio"]["owed"]
     assert owed > 0, "the stop did not come inside the burst"
+    # the updates made before the stop (none logged yet: the burst is the run's first updates) are
+    # carried in the checkpoint, so the resumed run's next log row averages over them too
+    counts = {k: c for k, (_, c) in state["update_metrics"].items()}
+    assert counts and max(counts.values()) == state["counters"]["updates"] > 0, (counts, state["counters"])
     assert latency < STOP_LATENCY_S, f"{algo}: {latency:.1f}s from SIGINT to exit inside the burst"
     out = subprocess.run(cmd, env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=600, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-3000:]

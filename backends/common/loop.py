@@ -45,9 +45,6 @@ import math
 import pathlib
 import time
 import warnings
-from collections import defaultdict
-
-import numpy as np
 
 from dreamsmooth import RewardSmoother
 
@@ -114,13 +111,22 @@ def smoother_settings(smoother: RewardSmoother) -> dict:
 Interrupted = interrupt.Interrupted  # raised by train() after a SIGINT/SIGTERM, once the checkpoint is written
 
 
-def _mean(rows: list[dict]) -> dict[str, float]:
-    acc = defaultdict(list)
+def _sums(rows: list[dict], carried: dict | None = None) -> dict[str, list]:
+    """Per metric ``[sum, count]`` of the finite values in ``rows`` (update metrics, tensors or
+    numbers), added to ``carried`` (an earlier result: the checkpointed updates since the last log row)."""
+    acc = {k: [float(total), int(count)] for k, (total, count) in (carried or {}).items()}
     for r in rows:
         for k, v in r.items():
-            if v is not None and math.isfinite(float(v)):
-                acc[k].append(float(v))
-    return {k: float(np.mean(v)) for k, v in acc.items()}
+            if v is not None and math.isfinite(v := float(v)):
+                a = acc.setdefault(k, [0.0, 0])
+                a[0] += v
+                a[1] += 1
+    return acc
+
+
+def _mean(rows: list[dict], carried: dict | None = None) -> dict[str, float]:
+    """Each metric's mean over ``rows`` and the ``carried`` sums (:func:`_sums`)."""
+    return {k: total / count for k, (total, count) in _sums(rows, carried).items() if count}
 
 
 @locked_run_dir  # run safety: one process per run dir (run_lock.py)
@@ -184,6 +190,9 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
     cursor = {"size": 0, "left": 0, "random": False, "episodes": [], "updates": 0, "burst": False,
               "count": False, "tail": False, "eval": False, "save": False}
     final: dict[str, float] = {}  # the latest evaluation's and episode's metrics, checkpointed
+    # the update metrics' [sum, count] since the last log row that a checkpoint carried over (a stop
+    # inside the burst or a chunk's updates): the next row's means include them
+    carried: dict[str, list] = {}
 
     state, replay_log = load_run(run_dir, rb)
     resumed = state is not None
@@ -204,6 +213,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
         cursor.update(state.get("cursor", {}))  # checkpoints before the cursor existed: at a chunk's end
         clock.set(counters["agent_steps"], counters["updates"])
         final.update(state.get("final", {}))  # the last evaluation: a finished run started again is not re-evaluated
+        carried.update(state.get("update_metrics") or {})  # updates made since the last log row
         checkpoint.restore_rng(state["rng"])
         load_sampler_state(rb, state.get("sampler"))  # PER priorities (checkpoints before they were saved: none)
         if observe is not None:  # the restored replay first: the agent's copy is never checkpointed
@@ -254,7 +264,8 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
                           "log": logs.state_dict(), "ratio": ratio.state_dict()},
             "counters": dict(counters), "cursor": dict(cursor), "rng": checkpoint.rng_state(), "sampler": sampler_state(rb),
             "smoother": smoother_settings(smoother), "final": dict(final), "identity": run_identity(run),
-            "train_score": train_score.state_dict() if train_score is not None else None}, buffers={"replay": replay_log})
+            "train_score": train_score.state_dict() if train_score is not None else None,
+            "update_metrics": _sums(upd_rows, carried)}, buffers={"replay": replay_log})
         replay_log.prune()
         last_save = time.perf_counter()
 
@@ -387,11 +398,12 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
                     cursor["episodes"] = []
                     if logs(step) or step >= total:
                         now = time.perf_counter()
-                        row = {metrics.TRAIN_PREFIX + k: v for k, v in _mean(upd_rows).items()}
+                        row = {metrics.TRAIN_PREFIX + k: v for k, v in _mean(upd_rows, carried).items()}
                         row.update({metrics.TRAIN_PREFIX + k: v for k, v in getattr(agent, "stats", dict)().items()})
                         if oversample is not None:  # the last batch's share of windows holding a sparse reward
                             row[metrics.TRAIN_PREFIX + "replay_sparse_fraction"] = rb.sampler.last_sparse_fraction
                         upd_rows = []
+                        carried.clear()
                         row.update(step_metrics())
                         row.update({metrics.FPS: (step - steps_log) / max(now - t_log, 1e-9),
                                     metrics.WALL_TIME: wall(), metrics.REPLAY_SIZE: float(len(rb))})
