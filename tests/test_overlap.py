@@ -28,6 +28,7 @@ from dreamsmooth.backends.common.loop import make_env, train
 from dreamsmooth.backends.common.replay import STEP_KEY, STREAM_KEY, make_replay
 from dreamsmooth.backends.common.replay_log import load_run
 from runner_processes import start_run, wait_for_checkpoint
+from test_env_workers import RandomActions
 
 torch.set_num_threads(1)
 
@@ -282,12 +283,6 @@ def test_step_send_and_recv_give_the_steps_of_step_and_a_dead_worker_fails_at_th
     from dreamsmooth.backends.common.actions import unit_action_env
     from dreamsmooth.backends.common.collect import EnvStepper
     from dreamsmooth.backends.common.env_pool import EnvWorkerError, make_pool
-
-    class RandomActions:
-        device = torch.device("cpu")
-
-        def initial_state(self, batch):
-            return None
 
     calls = []
 

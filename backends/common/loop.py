@@ -304,6 +304,8 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
         return ratio.owed > 0 and (not overlap or bool(cursor["burst"] or cursor["count"] or cursor["eval"])
                                    or counters["agent_steps"] >= total)
 
+    overlapped = [0]  # env.overlap: the owed updates at the start of the collect call in progress (0: none)
+
     def run_updates(limit: int, planned: int) -> None:
         """Up to ``limit`` of the owed updates, one by one, each a stop point."""
         nonlocal unsaved
@@ -319,8 +321,6 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
                 progress.detail(f"updates {planned - ratio.owed}/{planned}")
             else:
                 progress.tick(1, done=planned - ratio.owed)
-
-    overlapped = [0]  # env.overlap: the owed updates at the start of the collect call in progress (0: none)
 
     def updates_during_step(steps_left: int) -> None:
         """env.overlap: this lockstep step's share of the owed updates, run while the envs step

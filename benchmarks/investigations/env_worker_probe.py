@@ -1,5 +1,6 @@
 """Shared pieces of the env-worker investigations (``env_workers_*.py`` here): random-action
-collection through the training loop's :class:`EnvStepper`, a worker pool built with other
+collection through the training loop's :class:`EnvStepper` (``random_stepper`` and ``env_layout``
+of ``benchmarks/speed/env_workers.py``), a worker pool built with other
 ``ParallelEnv`` arguments or another worker function, interleaved timing with the CPU time of
 the learner's and the workers' processes, and the printed table."""
 
@@ -11,7 +12,12 @@ import pathlib
 import statistics
 import time
 
+import sys
+
 import torch
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "speed"))
+from env_workers import env_layout, random_stepper  # noqa: E402,F401 - this module's API too
 
 CLK = os.sysconf("SC_CLK_TCK")
 
@@ -20,26 +26,6 @@ def process_cpu(pid: int) -> float:
     """User + system CPU seconds of process ``pid`` so far (``/proc/<pid>/stat``)."""
     fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / CLK
-
-
-class NoAgent:
-    """What :class:`EnvStepper` asks of an agent when every action is random."""
-
-    device = torch.device("cpu")
-
-    def initial_state(self, batch: int):
-        return None
-
-
-def env_layout(name: str, options: dict) -> tuple[list[str], int]:
-    """The stored observation keys of env ``name`` and its action repeat."""
-    from dreamsmooth.backends.common.loop import make_env
-
-    probe = make_env(name, options, 0)
-    keys = [k for k in ("pixels", "observation") if k in probe.observation_spec.keys()]
-    repeat = int(getattr(probe, "action_repeat", 1) or 1)
-    probe.close()
-    return keys, repeat
 
 
 def start_with(pool, worker_fn, **parallel_kwargs) -> None:

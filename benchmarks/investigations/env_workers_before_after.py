@@ -52,9 +52,7 @@ def old_pipes(pool):
 def main():
     name, n, seconds, repeats = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
     opts = {"fast_render": True} if "fast" in sys.argv[5:] else {}
-    from dreamsmooth import RewardSmoother
     from dreamsmooth.backends.common import env_pool
-    from dreamsmooth.backends.common.collect import EnvStepper
 
     keys, repeat = probe.env_layout(name, opts)
     steppers = {}
@@ -65,7 +63,7 @@ def main():
             old_pipes(pool)
         elif v == "pipes":  # the new pipes, llvmpipe's default render threads in the workers
             probe.start_with(pool, functools.partial(env_pool.worker_envs, render_threads=None), consolidate=False)
-        st = EnvStepper(pool, probe.NoAgent(), keys, RewardSmoother(kernel="none"))
+        st = probe.random_stepper(pool, keys)
         st.collect(2, random_policy=True)
         if v != "inproc":
             print(v, "worker render threads", probe.render_threads(st.envs.worker_processes()[0].pid), flush=True)

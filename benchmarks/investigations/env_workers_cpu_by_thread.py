@@ -40,8 +40,6 @@ def main():
     name = sys.argv[1]; n = int(sys.argv[2]); steps = int(sys.argv[3]); modes = [int(m) for m in sys.argv[4].split(",")]
     opts = {"fast_render": True} if "fast" in sys.argv[5:] else {}
     from dreamsmooth.backends.common.env_pool import make_pool
-    from dreamsmooth.backends.common.collect import EnvStepper
-    from dreamsmooth import RewardSmoother
     keys, _ = probe.env_layout(name, opts)
     me = os.getpid()
     import json, torchrl.envs as TE
@@ -54,7 +52,7 @@ def main():
         print("ParallelEnv overrides", over)
     for workers in modes:
         pool = make_pool(name, opts, 0, n, workers, lambda e: e)
-        st = EnvStepper(pool, probe.NoAgent(), keys, RewardSmoother(kernel="none"))
+        st = probe.random_stepper(pool, keys)
         st.collect(3, random_policy=True)
         pids = [p.pid for p in pool.worker_processes()] if workers else []
         b = {p: threads_cpu(p) for p in [me] + pids}

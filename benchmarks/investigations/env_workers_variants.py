@@ -42,9 +42,7 @@ def main():
     name, n, seconds, repeats = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
     variants = sys.argv[5].split(",")
     opts = {"fast_render": True} if "fast" in sys.argv[6:] else {}
-    from dreamsmooth import RewardSmoother
     from dreamsmooth.backends.common import env_pool
-    from dreamsmooth.backends.common.collect import EnvStepper
 
     keys, repeat = probe.env_layout(name, opts)
     steppers = {}
@@ -54,7 +52,7 @@ def main():
             parallel_kwargs, env_vars, pin = VARIANTS[v]
             probe.start_with(pool, functools.partial(variant_worker_envs, env_vars=env_vars, pin=pin),
                              **parallel_kwargs)
-        st = EnvStepper(pool, probe.NoAgent(), keys, RewardSmoother(kernel="none"))
+        st = probe.random_stepper(pool, keys)
         st.collect(2, random_policy=True)
         steppers[v] = st
         if v != "inproc":

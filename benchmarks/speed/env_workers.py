@@ -62,7 +62,8 @@ class RandomActions:
         return None
 
 
-def _stepper(pool, obs_keys):
+def random_stepper(pool, obs_keys):
+    """The training loop's :class:`EnvStepper` on ``pool`` for random-action collection, unsmoothed."""
     from dreamsmooth import RewardSmoother
     from dreamsmooth.backends.common.collect import EnvStepper
 
@@ -80,25 +81,29 @@ def _time_collect(stepper, n_envs: int, seconds: float, min_steps: int) -> tuple
             return steps * n_envs / elapsed, steps * n_envs
 
 
-def _obs_keys(env) -> list[str]:
-    return [k for k in ("pixels", "observation") if k in env.observation_spec.keys()]
+def env_layout(name: str, options: dict) -> tuple[list[str], int]:
+    """The stored observation keys of env ``name`` and its action repeat (from one env, closed)."""
+    from dreamsmooth.backends.common.loop import make_env
+
+    probe = make_env(name, options, 0)
+    keys = [k for k in ("pixels", "observation") if k in probe.observation_spec.keys()]
+    repeat = int(getattr(probe, "action_repeat", 1) or 1)
+    probe.close()
+    return keys, repeat
 
 
 def measure(label: str, name: str, options: dict, counts, seconds: float, repeats: int, min_steps: int) -> list[dict]:
     from dreamsmooth.backends.common.env_pool import RENDER_THREADS_VAR, make_pool, worker_render_threads
-    from dreamsmooth.backends.common.loop import make_env
 
     rows = []
-    probe = make_env(name, options, 0)
-    repeat, keys = int(getattr(probe, "action_repeat", 1) or 1), _obs_keys(probe)
-    probe.close()
+    keys, repeat = env_layout(name, options)
     for n in counts:
         t0 = time.perf_counter()
-        local = _stepper(make_pool(name, options, 0, n, 0, lambda e: e), keys)
+        local = random_stepper(make_pool(name, options, 0, n, 0, lambda e: e), keys)
         local.collect(1, random_policy=True)  # warm-up: first frames
         build_local = time.perf_counter() - t0
         t0 = time.perf_counter()
-        remote = _stepper(make_pool(name, options, 0, n, n, lambda e: e), keys)
+        remote = random_stepper(make_pool(name, options, 0, n, n, lambda e: e), keys)
         remote.collect(1, random_policy=True)
         start_workers = time.perf_counter() - t0
         speeds = {0: [], n: []}
