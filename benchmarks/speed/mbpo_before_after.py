@@ -22,7 +22,6 @@ import importlib.util
 import json
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import torch
@@ -46,21 +45,10 @@ def load_before(folder: str):
 
 
 def interleaved(fns: dict, rounds: int, calls: int, warmup: int = 3) -> dict[str, dict[str, float]]:
-    """Min and median over ``rounds`` of each function's mean CPU ms per call, alternating call by call."""
-    for fn in fns.values():
-        for _ in range(warmup):
-            fn()
-    names, per_round = list(fns), {k: [] for k in fns}
-    for r in range(rounds):
-        total = dict.fromkeys(names, 0.0)
-        for _ in range(calls):
-            for k in (names if r % 2 == 0 else names[::-1]):
-                t = time.process_time()
-                fns[k]()
-                total[k] += time.process_time() - t
-        for k in names:
-            per_round[k].append(1e3 * total[k] / calls)
-    return {k: {"min_ms": min(v), "median_ms": statistics.median(v)} for k, v in per_round.items()}
+    """Min and median over ``rounds`` of each function's mean CPU ms per call, alternating call by
+    call (:func:`mbpo_vs_mbrl.rounds`)."""
+    _, cpu = side_by_side.rounds(fns, calls, warmup, rounds)
+    return {k: {"min_ms": 1e3 * min(v), "median_ms": 1e3 * statistics.median(v)} for k, v in cpu.items()}
 
 
 def sac_step(module, obs: int, act: int, width: int, inplace_relu: bool):
@@ -82,9 +70,7 @@ def nn_actor(obs: int, act: int, width: int, inplace_relu: bool) -> torch.nn.Mod
 
 def model_step(cls, obs: int, act: int, width: int):
     torch.manual_seed(0)
-    model = cls(obs + act, 1 + obs, ensemble_size=7, num_elites=5, hidden=width, layers=4)
-    x, y = torch.randn(7, 256, obs + act), torch.randn(7, 256, 1 + obs)
-    return lambda: model.train_step(x, y)
+    return side_by_side.ours_model_step(obs, act, width, ensemble_class=cls)
 
 
 def main() -> None:

@@ -67,8 +67,8 @@ def timed(fn, iters: int) -> float:
 
 
 # ---------------------------------------------------------------------------- ours
-def ours_model_step(obs_dim, act_dim, width):
-    model = GaussianEnsemble(obs_dim + act_dim, 1 + obs_dim, ensemble_size=ENSEMBLE, num_elites=5, hidden=width,
+def ours_model_step(obs_dim, act_dim, width, ensemble_class=GaussianEnsemble):
+    model = ensemble_class(obs_dim + act_dim, 1 + obs_dim, ensemble_size=ENSEMBLE, num_elites=5, hidden=width,
                              layers=LAYERS)
     x = torch.randn(ENSEMBLE, MODEL_BATCH, obs_dim + act_dim)
     y = torch.randn(ENSEMBLE, MODEL_BATCH, 1 + obs_dim)
@@ -124,8 +124,8 @@ def mbrl_sac_step(obs_dim, act_dim, width):
     return lambda: sac.update_parameters(buf, SAC_BATCH, next(count))
 
 
-def measure(fns: dict, iters: int, warmup: int, repeats: int) -> tuple[dict[str, float], dict[str, float]]:
-    """Median over ``repeats`` rounds of each of ``fns``' mean ms per call, wall clock and process
+def rounds(fns: dict, iters: int, warmup: int, repeats: int) -> tuple[dict[str, list], dict[str, list]]:
+    """Each of ``fns``' mean seconds per call in each of ``repeats`` rounds, wall clock and process
     CPU time; within a round the sides alternate call by call (the order flipping every round), so
     that drift in the machine's load hits both alike."""
     for fn in fns.values():
@@ -143,6 +143,12 @@ def measure(fns: dict, iters: int, warmup: int, repeats: int) -> tuple[dict[str,
         for k in names:
             wall[k].append(w[k] / iters)
             cpu[k].append(c[k] / iters)
+    return wall, cpu
+
+
+def measure(fns: dict, iters: int, warmup: int, repeats: int) -> tuple[dict[str, float], dict[str, float]]:
+    """Median over the :func:`rounds` of each of ``fns``' mean ms per call, wall clock and process CPU time."""
+    wall, cpu = rounds(fns, iters, warmup, repeats)
     med = lambda d: {k: 1e3 * statistics.median(v) for k, v in d.items()}  # noqa: E731
     return med(wall), med(cpu)
 
