@@ -105,11 +105,7 @@ class GaussianEnsemble(nn.Module):
             h = layer(h)
             if i < len(self.layers) - 1:
                 h = F.silu(h)
-        return self._mean_logvar(h)
-
-    def _mean_logvar(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The last layer's output ``[E, N, 2 * out_dim]`` as the mean and the bounded log-variance."""
-        mean, raw = out.chunk(2, dim=-1)
+        mean, raw = h.chunk(2, dim=-1)
         logvar = self.max_logvar - F.softplus(self.max_logvar - raw)
         logvar = self.min_logvar + F.softplus(logvar - self.min_logvar)
         return mean, logvar
@@ -132,9 +128,7 @@ class GaussianEnsemble(nn.Module):
     # ------------------------------------------------------------------ training
     def loss(self, xn: torch.Tensor, yn: torch.Tensor) -> torch.Tensor:
         """Training loss on normalised ``xn [E, N, in]``, ``yn [E, N, out]``."""
-        return self._nll(*self._forward_normalised(xn), yn)
-
-    def _nll(self, mean: torch.Tensor, logvar: torch.Tensor, yn: torch.Tensor) -> torch.Tensor:
+        mean, logvar = self._forward_normalised(xn)
         nll = ((mean - yn) ** 2) * torch.exp(-logvar) + logvar
         if self.nll_beta > 0.0:
             nll = nll * torch.exp(self.nll_beta * logvar).detach()
