@@ -527,6 +527,7 @@ import copy  # noqa: E402
 
 from torch.nn import functional as F  # noqa: E402
 
+from dreamsmooth.backends.mbpo.adam import GroupedFusedAdam  # noqa: E402
 from dreamsmooth.backends.mbpo.ensemble import EnsembleLinear  # noqa: E402
 from dreamsmooth.backends.mbpo.sac import QEnsemble, Sac  # noqa: E402
 
@@ -611,6 +612,83 @@ def test_an_optimizer_state_of_the_one_group_layout_resumes_with_its_moments():
     new.train_step(x, y)
     for mine, theirs in zip(new.parameters(), old.parameters()):
         torch.testing.assert_close(mine, theirs, rtol=1e-5, atol=1e-6)
+
+
+def _decayed_groups(params, decays):
+    """One Adam group per tensor with its weight_decay (two sharing a value: one kernel call)."""
+    return [{"params": [p], "weight_decay": d} for p, d in zip(params, decays)]
+
+
+def test_grouped_fused_adam_takes_torch_fused_adams_steps_exactly():
+    """GroupedFusedAdam (the fused kernel called once per distinct hyperparameters, groups of equal
+    hyperparameters merged) against torch.optim.Adam(fused=True) on the same groups and gradients:
+    bitwise equal parameters and moments after every step, with a learning-rate change on the way
+    and a step where one parameter has no gradient (which both skip); and against Kingma & Ba's
+    Adam by hand with the decay d * p in the gradient."""
+    torch.manual_seed(0)
+    decays = [0.3, 0.1, 0.1, 0.0]
+    init = [torch.randn(3, 4), torch.randn(5), torch.randn(2, 2), torch.randn(4)]
+    ours_p = [t.clone().requires_grad_(True) for t in init]
+    torch_p = [t.clone().requires_grad_(True) for t in init]
+    hand_p = [t.clone() for t in init]
+    ours = GroupedFusedAdam(_decayed_groups(ours_p, decays), lr=1e-2)
+    ref = torch.optim.Adam(_decayed_groups(torch_p, decays), lr=1e-2, fused=True)
+    moments = [[torch.zeros_like(t), torch.zeros_like(t)] for t in init]
+    hand_steps = [0] * len(init)
+    for step in range(1, 8):
+        if step == 5:
+            for opt in (ours, ref):
+                for group in opt.param_groups:
+                    group["lr"] = 3e-3
+        grads = [torch.randn_like(t) for t in init]
+        with_grad = [i for i in range(len(init)) if not (step == 4 and i == 2)]
+        for params in (ours_p, torch_p):
+            for i, p in enumerate(params):
+                p.grad = grads[i].clone() if i in with_grad else None
+        ours.step()
+        ref.step()
+        if step == 3:  # past the first step: the short path applies, three calls for four groups
+            assert len(ours._kernel_calls()) == 3
+        for i in with_grad:  # the hand-written Adam, one step count per parameter
+            hand_steps[i] += 1
+            _adam_by_hand([hand_p[i]], [grads[i] + decays[i] * hand_p[i]], [moments[i]], hand_steps[i],
+                          lr=1e-2 if step < 5 else 3e-3)
+        for a, b, h in zip(ours_p, torch_p, hand_p):
+            assert torch.equal(a, b)
+            torch.testing.assert_close(a.detach(), h, rtol=1e-5, atol=1e-6)
+        for a, b in zip(ours_p, torch_p):
+            for key in ("step", "exp_avg", "exp_avg_sq"):
+                assert torch.equal(ours.state[a][key], ref.state[b][key])
+
+
+def test_grouped_fused_adams_state_is_torch_adams():
+    """A state saved by torch.optim.Adam(fused=True) loads into GroupedFusedAdam and the next steps
+    are torch's (and the other way round): the optimiser state layout is Adam's."""
+    torch.manual_seed(0)
+    decays = [0.2, 0.0]
+    init = [torch.randn(3, 3), torch.randn(3)]
+    a_p = [t.clone().requires_grad_(True) for t in init]
+    a = torch.optim.Adam(_decayed_groups(a_p, decays), lr=1e-2, fused=True)
+    grads = [[torch.randn_like(t) for t in init] for _ in range(6)]
+    for g in grads[:3]:
+        for p, gi in zip(a_p, g):
+            p.grad = gi.clone()
+        a.step()
+    b_p = [p.detach().clone().requires_grad_(True) for p in a_p]
+    b = GroupedFusedAdam(_decayed_groups(b_p, decays), lr=1e-2)
+    b.load_state_dict(copy.deepcopy(a.state_dict()))
+    for g in grads[3:]:
+        for params, opt in ((a_p, a), (b_p, b)):
+            for p, gi in zip(params, g):
+                p.grad = gi.clone()
+            opt.step()
+    for x, y in zip(a_p, b_p):
+        assert torch.equal(x, y)
+    back = torch.optim.Adam(_decayed_groups([p.detach().clone().requires_grad_(True) for p in b_p], decays),
+                            lr=1e-2, fused=True)
+    back.load_state_dict(copy.deepcopy(b.state_dict()))
+    assert all(torch.equal(back.state_dict()["state"][i][k], b.state_dict()["state"][i][k])
+               for i in range(2) for k in ("step", "exp_avg", "exp_avg_sq"))
 
 
 def _tiny_sac(obs_dim=3, action_dim=2, hidden=8, gamma=0.9, tau=0.1):
@@ -750,9 +828,9 @@ def test_a_checkpoint_of_the_torchrl_loss_layout_is_refused_clearly():
 @pytest.mark.parametrize("beta", [0.0, 0.5])
 def test_the_hand_written_backward_is_autograds_gradient_of_the_loss(beta):
     """GaussianEnsemble.backward (the hidden layers' written-out passes into reused buffers, the
-    loss's gradient at the output by hand) sets every .grad to plain autograd's gradient of
-    ``loss`` (float64, so that the comparison is tight); calling it again overwrites the gradients
-    (no accumulation), and a batch of another size gets buffers of its own."""
+    loss's gradient at the last layer's transposed output by hand) sets every .grad to plain
+    autograd's gradient of ``loss`` (float64, so that the comparison is tight); calling it again
+    overwrites the gradients (no accumulation), and a batch of another size gets buffers of its own."""
     torch.manual_seed(0)
     model = GaussianEnsemble(5, 4, ensemble_size=3, num_elites=2, hidden=16, layers=3, weight_decay=1e-4,
                              nll_beta=beta).double()

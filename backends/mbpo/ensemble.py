@@ -45,6 +45,7 @@ from torch.nn import functional as F
 from dreamsmooth.backends.common import interrupt, progress
 from dreamsmooth.backends.common.metrics import MODEL_LOSS, REWARD_LOSS
 
+from .adam import GroupedFusedAdam
 from .backprop import SiluMlpBackprop
 
 
@@ -89,8 +90,8 @@ class GaussianEnsemble(nn.Module):
             self.register_buffer(name, torch.ones(dim))
         self.register_buffer("elites", torch.arange(num_elites))
         self._backprop: dict = {}  # train_step's buffers, by minibatch shape
-        # fused: Adam's one-pass kernel (torch has it for the project's devices, CPU and CUDA)
-        self.optimizer = torch.optim.Adam(self._param_groups(), lr=lr, fused=True)
+        # torch's fused Adam (its one-pass kernel: the project's devices, CPU and CUDA, have it)
+        self.optimizer = GroupedFusedAdam(self._param_groups(), lr=lr)
 
     def _param_groups(self) -> list[dict]:
         """Each layer's weight with its decay, then every other parameter undecayed (biases, bounds)."""
@@ -160,40 +161,41 @@ class GaussianEnsemble(nn.Module):
 
     @torch.no_grad()
     def _loss_and_output_grad(self, out: torch.Tensor, yn: torch.Tensor):
-        """:meth:`loss` from the last layer's output ``out [E, N, 2 D]`` and its gradients by hand:
-        ``(loss, d/d out [E, N, 2 D], d/d max_logvar, d/d min_logvar)``. With ``c = 1 / (N D)``,
-        ``w`` the beta-NLL weight (1 for beta 0, held constant), ``t = (mu - y)^2 exp(-logvar)``,
-        ``a = max - raw``, ``b = max - softplus(a) - min`` (softplus' = sigmoid):
+        """:meth:`loss` from the last layer's output, transposed, ``out [E, 2 D, N]`` (rows: the
+        means, then the raw log-variances; contiguous rows make the elementwise work here fast)
+        and its gradients by hand: ``(loss, d/d out [E, 2 D, N], d/d max_logvar, d/d min_logvar)``.
+        With ``c = 1 / (N D)``, ``w`` the beta-NLL weight (1 for beta 0, held constant),
+        ``t = (mu - y)^2 exp(-logvar)``, ``a = max - raw``, ``b = max - softplus(a) - min``
+        (softplus' = sigmoid):
         ``d/d mu = 2 c w (mu - y) exp(-logvar)``, ``d/d logvar = c w (1 - t)``,
         ``d/d raw = d/d logvar * sigmoid(b) * sigmoid(a)``,
         ``d/d max = sum d/d logvar * sigmoid(b) (1 - sigmoid(a)) + 0.01``,
         ``d/d min = sum d/d logvar * (1 - sigmoid(b)) - 0.01`` (sums over members and rows)."""
         d = self.out_dim
-        mean, raw = out[..., :d], out[..., d:]
-        a = self.max_logvar - raw
-        b = self.max_logvar - F.softplus(a) - self.min_logvar
-        logvar = self.min_logvar + F.softplus(b)
-        err = mean - yn
-        inv_var = torch.exp(-logvar)
-        t = (err ** 2) * inv_var
-        nll = t + logvar
-        scale = torch.full((), 1.0 / (mean.shape[1] * d), dtype=out.dtype, device=out.device)
+        mean, raw = out[:, :d], out[:, d:]  # [E, D, N]
+        mx, mn = self.max_logvar.view(1, d, 1), self.min_logvar.view(1, d, 1)
+        a = torch.sub(mx, raw)
+        b = torch.sub(mx, F.softplus(a)).sub_(mn)
+        logvar = F.softplus(b).add_(mn)
+        err = torch.sub(mean, yn.mT)
+        inv_var = torch.neg(logvar).exp_()
+        t = torch.mul(err, err).mul_(inv_var)
+        nll = torch.add(t, logvar)
+        scale = torch.full((), 1.0 / (mean.shape[2] * d), dtype=out.dtype, device=out.device)
         if self.nll_beta > 0.0:
             weight = torch.exp(self.nll_beta * logvar)
-            nll = nll * weight
+            nll = nll.mul_(weight)
             scale = scale * weight
-        self.last_reward_nll = nll[..., 0].mean()
+        self.last_reward_nll = nll[:, 0].mean()
         loss = nll.mean(dim=(1, 2)).sum() + 0.01 * (self.max_logvar.sum() - self.min_logvar.sum())
         grad_out = torch.empty_like(out)
-        torch.mul(err.mul_(inv_var), 2.0 * scale, out=grad_out[..., :d])
-        grad_logvar = t.neg_().add_(1.0).mul_(scale)
-        sig_b = torch.sigmoid(b)
-        grad_b = grad_logvar * sig_b
-        grad_min = (grad_logvar.sum(dim=(0, 1), keepdim=True) - grad_b.sum(dim=(0, 1), keepdim=True)) - 0.01
-        sig_a = torch.sigmoid(a)
-        torch.mul(grad_b, sig_a, out=grad_out[..., d:])
-        grad_max = (grad_b.sum(dim=(0, 1), keepdim=True) - grad_out[..., d:].sum(dim=(0, 1), keepdim=True)) + 0.01
-        return loss, grad_out, grad_max, grad_min
+        torch.mul(err.mul_(inv_var), 2.0 * scale, out=grad_out[:, :d])
+        grad_logvar = torch.rsub(t, 1.0).mul_(scale)
+        grad_b = torch.mul(grad_logvar, b.sigmoid_())  # b and a are not needed any more
+        grad_min = (grad_logvar.sum(dim=(0, 2)) - grad_b.sum(dim=(0, 2))) - 0.01
+        grad_raw = torch.mul(grad_b, a.sigmoid_(), out=grad_out[:, d:])
+        grad_max = (grad_b.sum(dim=(0, 2)) - grad_raw.sum(dim=(0, 2))) + 0.01
+        return loss, grad_out, grad_max.view(1, 1, d), grad_min.view(1, 1, d)
 
     @torch.no_grad()
     def member_mse(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
