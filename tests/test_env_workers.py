@@ -106,6 +106,36 @@ def test_workers_store_the_same_steps_as_in_process_envs(num_envs, workers):
     assert len(set(resets)) > 1 and all(len(r) >= 3 for r in resets)
 
 
+@pytest.mark.parametrize("workers", [0, 2])
+def test_the_stored_layout_is_the_hand_computed_one(workers):
+    """2 envs, 4-step episodes, chunks of 3 and 7 lockstep steps (each step's entries are stored
+    while the next one steps): per stream a reset entry, then its episode's 4 steps, and so on,
+    the stream's ids continuing across chunks, episode ids in reset order over the envs, and the
+    finished episodes when their last step was received."""
+    from dreamsmooth.backends.common.agent import IS_INIT
+    from dreamsmooth.backends.common.replay import EPISODE_KEY, RESET_ID_OFFSET, TRAJ_KEY
+
+    pool = make_pool("spike", {"length": 4}, 7, 2, workers, _wrap)
+    stepper = EnvStepper(pool, RandomActions(), ["observation"], RewardSmoother(kernel="none"))
+    parts = [stepper.collect(n, random_policy=True) for n in (3, 7)]
+    pool.close()
+    assert [len(done) for _, done in parts] == [0, 4]
+    assert [ep["length"] for ep in parts[1][1]] == [4, 4, 4, 4]
+    reset = [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0]
+    t_over_length = [0, .25, .5, .75, 1, 0, .25, .5, .75, 1, 0, .25, .5]
+    for i in range(2):
+        data = torch.cat([entries[i] for entries, _ in parts])
+        episode = [i] * 5 + [2 + i] * 5 + [4 + i] * 3
+        assert data.get(STREAM_KEY).tolist() == [i] * 13
+        assert data.get(STEP_KEY).tolist() == list(range(13))
+        assert data.get(RESET_KEY).reshape(-1).tolist() == [bool(r) for r in reset]
+        assert data.get(EPISODE_KEY).tolist() == episode
+        assert data.get(TRAJ_KEY).tolist() == [e + RESET_ID_OFFSET * r for e, r in zip(episode, reset)]
+        assert data.get(IS_INIT).reshape(-1).tolist() == [bool(r) for r in [0] + reset[:-1]]
+        assert data.get(("next", "observation"))[:, 3].tolist() == t_over_length
+        assert data.get(("next", "done")).reshape(-1).tolist() == [r or t == 1 for r, t in zip(reset, t_over_length)]
+
+
 # ---------------------------------------------------------------------------- a worker dies
 def test_a_killed_worker_ends_the_step_with_an_error_naming_env_and_worker():
     pool = make_pool("spike", SPIKE, 0, 2, 2, _wrap)

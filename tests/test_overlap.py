@@ -275,11 +275,12 @@ def test_the_eval_env_in_a_worker_gives_the_episodes_of_the_in_process_one():
         remote.close()
 
 
-# ---------------------------------------------------------------------------- the pool's send / receive
-def test_step_send_and_recv_give_the_steps_of_step_and_a_dead_worker_fails_at_the_receive():
-    """Work done between ``step_send`` and ``step_recv`` (here: the stepper's ``between``) changes
-    no stored entry, in-process or in workers; a worker killed during the step in flight ends it
-    with the error naming the env and the worker, at the receive."""
+# ---------------------------------------------------------------------------- work while the envs step
+def test_work_while_the_envs_step_changes_no_entry_its_error_comes_after_the_step_and_a_dead_worker_fails():
+    """Work run while the envs step (the stepper's ``between``, ``step(meanwhile=...)``) changes no
+    stored entry, in-process or in workers; an error it raises comes after the step was received
+    (the next steps are those of a pool without the error); a worker killed during it ends the step
+    with the error naming the env and the worker."""
     from dreamsmooth.backends.common.actions import unit_action_env
     from dreamsmooth.backends.common.collect import EnvStepper
     from dreamsmooth.backends.common.env_pool import EnvWorkerError, make_pool
@@ -294,24 +295,41 @@ def test_step_send_and_recv_give_the_steps_of_step_and_a_dead_worker_fails_at_th
         out = [stepper.collect(15, random_policy=True, between=between)[0] for _ in range(2)]
         return pool, [torch.cat([c[i] for c in out]) for i in range(2)]
 
+    def steps(pool, fail_at=None):  # 3 steps with fixed actions; the step fail_at's work raises
+        tds, got = pool.reset([0, 1]), []
+        for t in range(3):
+            for i, td in enumerate(tds):
+                td.set("action", torch.full_like(pool.rand_action(i, td), 0.25 * (t + i) - 0.5))
+
+            def work(t=t):
+                if t == fail_at:
+                    raise ValueError("work failed")
+            try:
+                tds = pool.step(tds, meanwhile=work)
+            except ValueError:
+                assert t == fail_at
+                tds = [td for td in tds]  # received: each td has its "next"
+            got.append(torch.stack([td.get(("next", "observation")) for td in tds]))
+            tds = [td.get("next").clone() for td in tds]
+        return torch.stack(got)
+
     ref_pool, ref = collect(0, None)
+    ref_steps = steps(ref_pool)
     ref_pool.close()
     for workers in (0, 2):
         pool, got = collect(workers, lambda left: calls.append((workers, left)) or torch.ones(64, 64) @ torch.ones(64, 64))
         for a, b in zip(ref, got):
             for key in a.keys(True, True):
                 assert torch.equal(a.get(key), b.get(key)), (workers, key)
+        assert torch.equal(steps(pool, fail_at=1), ref_steps), workers
         if workers:
+            import os
+
             tds = pool.reset([0, 1])
             for i, td in enumerate(tds):
                 td.set("action", pool.rand_action(i, td))
-            pool.step_send(tds)
-            with pytest.raises(RuntimeError, match="a step is already in flight"):
-                pool.step_send(tds)
-            import os
-            os.kill(pool.worker_processes()[1].pid, signal.SIGKILL)
             with pytest.raises(EnvWorkerError, match=r"env worker 1 \(pid \d+\) of 'spike' stopped"):
-                pool.step_recv()
+                pool.step(tds, meanwhile=lambda: os.kill(pool.worker_processes()[1].pid, signal.SIGKILL))
         pool.close()
     # between(steps left) at every lockstep step: 15, 14, ..., 1 per collect call
     assert [left for w, left in calls if w == 0] == list(range(15, 0, -1)) * 2

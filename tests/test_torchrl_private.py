@@ -316,6 +316,25 @@ def test_batched_env_workers_are_the_parallel_env_s_live_processes():
         env.close()
 
 
+def test_before_batched_wait_runs_after_the_step_is_sent_and_before_its_answer_is_read():
+    """ParallelEnv._wait_for_workers: called once per step, after the actions were sent (the
+    worker's answer arrives on its pipe while the hook runs) and before the answer is read."""
+    from torchrl.envs import ParallelEnv
+
+    from dreamsmooth.envs import make
+
+    env = ParallelEnv(1, functools.partial(make, "spike"), mp_start_method="fork", use_buffers=False)
+    seen = []
+    tp.before_batched_wait(env, lambda: seen.append(env.parent_channels[0].poll(10)))
+    try:
+        td = env.reset()
+        seen.clear()
+        env.step(env.rand_action(td))
+        assert seen == [True], "ParallelEnv no longer waits for its workers in _wait_for_workers after sending"
+    finally:
+        env.close()
+
+
 def test_priority_tree_types_are_what_a_prioritized_sampler_holds():
     """torchrl._torchrl's segment trees: a PER checkpoint's sampler state holds them."""
     from torchrl.data.replay_buffers import PrioritizedSampler

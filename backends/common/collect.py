@@ -2,9 +2,9 @@
 
 ``envs``: an env pool of :mod:`.env_pool` (in this process, or in worker processes: the stored
 steps are the same), or a list of envs (an :class:`~.env_pool.InProcessEnvs`). Each lockstep
-step resets the envs whose episode ended (only those), then steps all envs at once; with
-``collect(between=...)`` (the loop's ``env.overlap``) it sends the step, runs ``between`` (updates)
-while the envs step, then receives it.
+step resets the envs whose episode ended (only those), chooses the actions, then steps all envs
+at once; while they step, this process stores the step before and, with ``collect(between=...)``
+(the loop's ``env.overlap``), runs ``between`` (updates).
 
 A plain ``env.step`` loop rather than torchrl's ``Collector``: the agents are recurrent (DreamerV3's
 RSSM state, TD-MPC's warm-started MPPI mean) and their state lives here, per env, between chunks;
@@ -100,11 +100,10 @@ class EnvStepper:
         entry.set(EPISODE_KEY, torch.tensor(self.traj[i], dtype=torch.long))
         self.stream_steps[i] += 1
 
-    def _reset(self, i: int, td: TensorDictBase) -> TensorDictBase:
-        """Env ``i`` was reset to ``td``; returns its reset entry."""
+    def _reset_entry(self, i: int, td: TensorDictBase) -> TensorDictBase:
+        """Env ``i`` was reset to ``td`` (:meth:`_begin_episodes`): its episode's bookkeeping starts
+        and its reset entry is returned."""
         env = self.envs.spec_env
-        self.tds[i] = td
-        self.is_init[i] = True
         self.ep_rewards[i] = []
         self.traj[i] = self.next_traj
         self.next_traj += 1
@@ -124,6 +123,59 @@ class EnvStepper:
         self._ids(i, entry, RESET_ID_OFFSET + self.traj[i])
         return entry.select(*self.keep, strict=False)
 
+    def _begin_episodes(self) -> list[tuple[int, TensorDictBase]]:
+        """Reset the envs whose episode ended (only those): what the next action needs (their
+        observation, ``is_init``). Their bookkeeping and reset entries follow in :meth:`_store`,
+        after the entries of the step before."""
+        ended = [i for i in range(len(self.envs)) if self.tds[i] is None]
+        if not ended:
+            return []
+        resets = list(zip(ended, self.envs.reset(ended)))
+        for i, td in resets:
+            self.tds[i] = td
+            self.is_init[i] = True
+        return resets
+
+    def _actions(self, random_policy: bool) -> None:
+        """The next lockstep step's actions, written into each env's TensorDict."""
+        if random_policy:
+            actions = [self.envs.rand_action(i, td) for i, td in enumerate(self.tds)]
+        else:
+            obs = observation_batch(self.tds, self.obs_keys, self.is_init, self.agent.device)
+            action, self.state = self.agent.act(obs, self.state, explore=True)
+            actions = list(action.to("cpu").unbind(0))
+        for i, td in enumerate(self.tds):
+            td.set("action", actions[i])
+            td.set(IS_INIT, self.is_init[i].reshape(1).clone())
+            td.set(RESET_KEY, _flag(False))
+
+    def _advance(self, stepped: list[TensorDictBase]) -> list[TensorDictBase]:
+        """What the next action needs from a received step: each env's next TensorDict, or ``None``
+        where its episode ended (reset before the next step). Returns ``stepped``, whose entries
+        :meth:`_store` writes later."""
+        for i, td in enumerate(stepped):
+            self.is_init[i] = False
+            self.tds[i] = None if bool(td.get(("next", "done")).any()) else step_mdp(td, exclude_action=True)
+        return stepped
+
+    def _store(self, stepped, resets, entries: list[list[TensorDictBase]], finished: list[dict]) -> None:
+        """The bookkeeping of a received step (``stepped``, after :meth:`_advance`; ``None``: none):
+        its entries, ids, episode returns; then the reset entries of the envs reset after it
+        (``resets`` of :meth:`_begin_episodes`), in each env's stream order."""
+        for i, td in enumerate(stepped or ()):
+            entry = td.select(*self.keep, strict=False).clone()
+            self._ids(i, entry, self.traj[i])
+            entries[i].append(entry)
+            self.ep_rewards[i].append(float(td.get(("next", "reward")).sum()))
+            if bool(td.get(("next", "done")).any()):
+                raw = np.asarray(self.ep_rewards[i], dtype=np.float64)
+                finished.append({"return": float(raw.sum()), "length": len(raw),
+                                 "return_smoothed": float(np.sum(self.smoother(raw))),
+                                 "last_step": {k: td.get(("next", k)).tolist() for k in self.episode_keys
+                                               if ("next", k) in td.keys(True)}})
+        for i, td in resets:
+            entries[i].append(self._reset_entry(i, td))
+
     @torch.no_grad()
     def collect(self, n: int, random_policy: bool, should_stop=None,
                 between=None) -> tuple[list[TensorDictBase], list[dict]]:
@@ -131,53 +183,31 @@ class EnvStepper:
         there (fewer than ``n`` steps: count the non-reset entries returned).
 
         ``between(steps_left)``, if given, runs at each lockstep step while the envs step (with
-        gradients on): the actions are sent (``envs.step_send``), then ``between`` runs with the
-        number of lockstep steps left including this one (``n`` at the first), then the step is
-        received (``envs.step_recv``). Envs in worker processes step during it; envs in this
-        process step at the receive, after it: the same steps and the same order either way."""
+        gradients on), with the number of lockstep steps left including this one (``n`` at the
+        first): the envs' ``step(tds, meanwhile=...)`` runs it after the actions are sent and
+        before the answers are read. Envs in worker processes step during it; envs in this
+        process step after it: the same steps and the same order either way.
+
+        Each lockstep step sends its actions first, then stores the entries of the step before
+        (in the same ``meanwhile``, before ``between``): only the resets and the actions wait for
+        the step before, and the workers step while this process stores."""
         entries: list[list[TensorDictBase]] = [[] for _ in range(len(self.envs))]
-        finished = []
+        finished: list[dict] = []
+        stepped = None  # the step received last, not stored yet
         for t in range(n):
-            ended = [i for i in range(len(self.envs)) if self.tds[i] is None]
-            if ended:
-                for i, td in zip(ended, self.envs.reset(ended)):
-                    entries[i].append(self._reset(i, td))
-            if random_policy:
-                actions = [self.envs.rand_action(i, td) for i, td in enumerate(self.tds)]
-            else:
-                obs = observation_batch(self.tds, self.obs_keys, self.is_init, self.agent.device)
-                action, self.state = self.agent.act(obs, self.state, explore=True)
-                actions = list(action.to("cpu").unbind(0))
-            for i, td in enumerate(self.tds):
-                td.set("action", actions[i])
-                td.set(IS_INIT, self.is_init[i].reshape(1).clone())
-                td.set(RESET_KEY, _flag(False))
-            if between is None:
-                stepped = self.envs.step(self.tds)
-            else:
-                self.envs.step_send(self.tds)
-                try:
+            resets = self._begin_episodes()
+            self._actions(random_policy)
+
+            def meanwhile(before=stepped, resets=resets, steps_left=n - t) -> None:
+                self._store(before, resets, entries, finished)
+                if between is not None:
                     with torch.enable_grad():
-                        between(n - t)
-                finally:  # the step in flight is received even when ``between`` failed
-                    stepped = self.envs.step_recv()
-            for i, td in enumerate(stepped):
-                entry = td.select(*self.keep, strict=False).clone()
-                self._ids(i, entry, self.traj[i])
-                entries[i].append(entry)
-                self.ep_rewards[i].append(float(td.get(("next", "reward")).sum()))
-                self.is_init[i] = False
-                if bool(td.get(("next", "done")).any()):
-                    raw = np.asarray(self.ep_rewards[i], dtype=np.float64)
-                    finished.append({"return": float(raw.sum()), "length": len(raw),
-                                     "return_smoothed": float(np.sum(self.smoother(raw))),
-                                     "last_step": {k: td.get(("next", k)).tolist() for k in self.episode_keys
-                                                   if ("next", k) in td.keys(True)}})
-                    self.tds[i] = None
-                else:
-                    self.tds[i] = step_mdp(td, exclude_action=True)
+                        between(steps_left)
+
+            stepped = self._advance(self.envs.step(self.tds, meanwhile=meanwhile))
             if self.clock is not None:
                 self.clock.tick(len(self.envs))
             if should_stop is not None and should_stop():
                 break
+        self._store(stepped, [], entries, finished)
         return [torch.stack(e, 0) for e in entries if e], finished

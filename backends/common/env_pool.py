@@ -12,13 +12,13 @@
 - ``auto``: ``num_envs`` workers where the machine has more usable cores than envs (one for the
   learner), else ``0`` (:func:`resolve_workers`).
 
-Collection and updates: by default the learner waits while the workers step and updates between
-chunks, as with in-process envs. With ``env.overlap`` (:mod:`.loop`) it runs the updates owed for
-the chunks before while the workers step: :meth:`WorkerEnvs.step_send` hands the step to a thread of
-the learner's process (it sends the actions and waits on the pipes, which releases the GIL) and
-returns; :meth:`WorkerEnvs.step_recv` waits for it. In-process envs step at the receive (an env's
-rendering context belongs to the thread that made it), so both give the same steps, in the same
-order relative to the updates (``benchmarks/speed/env_workers.py --overlap`` measures the time saved).
+Collection and updates: ``step(tds, meanwhile=...)`` runs ``meanwhile()`` while the envs step.
+:class:`WorkerEnvs` sends the actions, runs it in this thread, then waits on the pipes and reads
+the answers (torchrl's ``ParallelEnv`` calls it between its send and its wait); in-process envs
+step after it (an env's rendering context belongs to the thread that made it), so both give the
+same steps, in the same order relative to the work. :class:`~.collect.EnvStepper` stores the
+step before there; with ``env.overlap`` (:mod:`.loop`) the updates owed for the chunks before run
+there too (``benchmarks/speed/env_workers.py --overlap`` measures the time saved).
 
 The evaluation env (:func:`make_eval_env`): with ``env.workers`` >= 1 it steps in a worker process
 of its own (:class:`WorkerEnv`: the same seed, the same episodes), unless ``env.eval_worker`` is
@@ -31,8 +31,7 @@ A script that trains with ``env.workers`` must guard its entry point (``if __nam
 "__main__":``): every worker process imports the main script again, as multiprocessing does.
 
 Both present the same interface to :class:`~.collect.EnvStepper`: ``reset(indices)``,
-``step(tds)`` (one unbatched TensorDict per env, all envs) or ``step_send(tds)`` then
-``step_recv()``, ``rand_action(i, td)``, ``set_seed(i, seed)``, ``spec_env`` (an env with one env's
+``step(tds, meanwhile=None)`` (one unbatched TensorDict per env, all envs), ``rand_action(i, td)``, ``set_seed(i, seed)``, ``spec_env`` (an env with one env's
 specs) and ``close()``.
 
 What does not change with the worker count (``tests/test_env_workers.py`` compares the stored
@@ -134,7 +133,6 @@ class InProcessEnvs:
         self.envs = list(envs)
         self.spec_env = self.envs[0]
         self.workers = 0
-        self._sent: list | None = None  # step_send's tds, until step_recv
 
     def __len__(self) -> int:
         return len(self.envs)
@@ -142,22 +140,20 @@ class InProcessEnvs:
     def reset(self, indices: Sequence[int]) -> list[TensorDictBase]:
         return [self.envs[i].reset() for i in indices]
 
-    def step(self, tds: Sequence[TensorDictBase]) -> list[TensorDictBase]:
-        return [env.step(td) for env, td in zip(self.envs, tds)]
-
-    def step_send(self, tds: Sequence[TensorDictBase]) -> None:
-        """Keep ``tds`` for :meth:`step_recv`, which steps the envs (in this thread: an env's
-        rendering context belongs to the thread that made it)."""
-        if self._sent is not None:
-            raise RuntimeError("step_send: a step is already in flight; step_recv it first")
-        self._sent = list(tds)
-
-    def step_recv(self) -> list[TensorDictBase]:
-        """Step the envs with the ``tds`` of :meth:`step_send`: what :meth:`step` returns."""
-        if self._sent is None:
-            raise RuntimeError("step_recv: no step was sent (step_send first)")
-        tds, self._sent = self._sent, None
-        return self.step(tds)
+    def step(self, tds: Sequence[TensorDictBase], meanwhile=None) -> list[TensorDictBase]:
+        """Step each env with its ``td``; ``meanwhile()``, if given, runs first (the envs step
+        after it, in this thread: an env's rendering context belongs to the thread that made it).
+        An error it raises is raised after the step, as :meth:`WorkerEnvs.step` does."""
+        err = None
+        if meanwhile is not None:
+            try:
+                meanwhile()
+            except BaseException as e:  # noqa: BLE001 - raised after the step
+                err = e
+        out = [env.step(td) for env, td in zip(self.envs, tds)]
+        if err is not None:
+            raise err
+        return out
 
     def rand_action(self, i: int, td: TensorDictBase) -> torch.Tensor:
         return self.envs[i].rand_action(td).get("action")
@@ -326,8 +322,9 @@ class WorkerEnvs:
         self.step_timeout, self.start_method = float(step_timeout), start_method
         self.env = None  # the wrapped ParallelEnv, once started
         self._parallel = None
-        self._stepping = None  # a step in flight (step_send): its tds and its Future
-        self._thread = None  # the thread that waits on the pipes for step_send
+        self._meanwhile = None  # step(meanwhile=...): the work to run while the workers step
+        self._meanwhile_error: BaseException | None = None
+        self._reducers: dict = {}  # multiprocessing's reducers outside _call
 
     def __len__(self) -> int:
         return len(self.seed_lists)
@@ -337,6 +334,8 @@ class WorkerEnvs:
         import multiprocessing
 
         from torchrl.envs import ParallelEnv
+
+        from .torchrl_private import before_batched_wait
 
         if self.start_method == "forkserver":
             multiprocessing.get_context("forkserver").set_forkserver_preload(PRELOAD)
@@ -349,6 +348,7 @@ class WorkerEnvs:
                                consolidate=False, metadata_from_workers=True, shutdown_timeout=5.0, daemon=True,
                                num_threads=torch.get_num_threads())  # the learner's threads stay as set
         self._parallel = parallel
+        before_batched_wait(parallel, self._before_wait)
         parallel.BATCHED_PIPE_TIMEOUT = self.step_timeout  # the learner's deadline on each reset/step
         self.env = self.wrap(parallel)
         return self.env
@@ -386,7 +386,7 @@ class WorkerEnvs:
         return EnvWorkerError(msg)
 
     def _call(self, fn, *args):
-        saved = _tensors_by_value(True)
+        saved = self._reducers = _tensors_by_value(True)
         try:
             env = self.env if self.env is not None else self._start()
             return fn(env, *args)
@@ -414,34 +414,45 @@ class WorkerEnvs:
         out = self._call(run)
         return [out[i].clone() for i in indices]
 
-    def step(self, tds: Sequence[TensorDictBase]) -> list[TensorDictBase]:
+    def step(self, tds: Sequence[TensorDictBase], meanwhile=None) -> list[TensorDictBase]:
         """Step every env with its ``td``'s action (only the action and state keys go to the
-        workers); each ``td`` gets its ``"next"`` entry, as ``env.step`` gives it."""
-        return self._stepped(tds, self._step_all(tds))
+        workers); each ``td`` gets its ``"next"`` entry, as ``env.step`` gives it.
 
-    def step_send(self, tds: Sequence[TensorDictBase]) -> None:
-        """Start :meth:`step` and return at once: the workers step while this thread goes on (a
-        thread of this process sends the actions and waits on the pipes, which releases the GIL);
-        :meth:`step_recv` waits for the result. One step in flight at a time; nothing else may
-        use the pool (reset, set_seed) until it is received."""
-        if self._stepping is not None:
-            raise RuntimeError("step_send: a step is already in flight; step_recv it first")
-        if self._thread is None:
-            from concurrent.futures import ThreadPoolExecutor
+        ``meanwhile()``, if given, runs in this thread while the workers step: after the actions
+        are sent, before their answers are read (torchrl's wait on the pipes,
+        :func:`.torchrl_private.before_batched_wait`). An error it raises is raised once the step
+        is received (each ``td`` has its ``"next"``; the pipes stay in step); a worker that died raises
+        :class:`EnvWorkerError`."""
+        self._meanwhile, self._meanwhile_error = meanwhile, None
+        try:
+            nxt = self._step_all(tds)
+            self._run_meanwhile()  # where torchrl did not wait (it always does): after the step
+        finally:
+            self._meanwhile = None
+        out = self._stepped(tds, nxt)
+        err, self._meanwhile_error = self._meanwhile_error, None
+        if err is not None:
+            raise err
+        return out
 
-            self._thread = ThreadPoolExecutor(1, thread_name_prefix="env-step")
-        tds = list(tds)
-        self._stepping = (tds, self._thread.submit(self._step_all, tds))
+    def _run_meanwhile(self) -> None:
+        work, self._meanwhile = self._meanwhile, None
+        if work is not None:
+            try:
+                work()
+            except BaseException as err:  # noqa: BLE001 - raised after the step is received
+                self._meanwhile_error = err
 
-    def step_recv(self) -> list[TensorDictBase]:
-        """Wait for the step :meth:`step_send` started: what :meth:`step` returns (its errors,
-        :class:`EnvWorkerError`, are raised here)."""
-        if self._stepping is None:
-            raise RuntimeError("step_recv: no step was sent (step_send first)")
-        (tds, future), self._stepping = self._stepping, None
-        return self._stepped(tds, future.result())
+    def _before_wait(self) -> None:
+        # the parallel env calls it after it sent a command, before it waits for the answers
+        if self._meanwhile is not None:
+            _tensors_by_value(False, self._reducers)  # the work sees this process's own pickling
+            try:
+                self._run_meanwhile()
+            finally:
+                _tensors_by_value(True)
 
-    @torch.no_grad()  # also in step_send's thread, whose grad mode is not this one's
+    @torch.no_grad()
     def _step_all(self, tds: Sequence[TensorDictBase]) -> TensorDictBase:
         def run(env):
             keys = [*env.action_keys, *env.full_state_spec.keys(True, True)]
@@ -468,9 +479,6 @@ class WorkerEnvs:
 
     def close(self) -> None:
         """Stop the workers (those still alive are asked to close, then terminated)."""
-        if self._thread is not None:  # not joined: close may run in that thread (a failed step)
-            self._thread.shutdown(wait=False)
-            self._thread = None
         parallel, self._parallel, self.env = self._parallel, None, None
         if parallel is None:
             return

@@ -62,6 +62,9 @@ Envs (``torchrl.envs.GymWrapper``, ``DMControlWrapper``)
         limit); the wrappers keep it only under this name.
     ``ParallelEnv._workers``: :func:`batched_env_workers`, the worker processes (to name the one
         that died, :mod:`.env_pool`); torchrl keeps them only under this name.
+    ``ParallelEnv._wait_for_workers``: :func:`before_batched_wait`, work of the learner's process
+        run after a step is sent and before its answers are awaited (:mod:`.env_pool`); torchrl's
+        step sends and waits in one call and has no hook between the two.
 
 C++ extension
     ``torchrl._torchrl`` ``SumSegmentTreeFp32`` / ``MinSegmentTreeFp32``:
@@ -233,6 +236,18 @@ def wrapped_env(env) -> Any | None:
 def batched_env_workers(env) -> list:
     """The worker processes (``multiprocessing.Process``) of a torchrl ``ParallelEnv`` (none before it starts)."""
     return list(vars(env).get("_workers") or [])  # (getattr on a ParallelEnv not started raises)
+
+
+def before_batched_wait(env, hook) -> None:
+    """Make the torchrl ``ParallelEnv`` ``env`` call ``hook()`` each time it has sent its workers a
+    command (a step, a reset) and is about to wait for their answers."""
+    wait = env._wait_for_workers
+
+    def hooked_wait(*args, **kwargs):
+        hook()
+        return wait(*args, **kwargs)
+
+    env._wait_for_workers = hooked_wait
 
 
 def priority_tree_types() -> list:

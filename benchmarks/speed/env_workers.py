@@ -2,7 +2,7 @@
 
 For each env and each env count (1, 2, 4 by default): random-action collection through the
 training loop's :class:`~dreamsmooth.backends.common.collect.EnvStepper` (resets and stored
-entries included), once with the envs in this process and once with one env per worker process
+entries included; ``--chunk`` lockstep steps per ``collect`` call, as the loop's chunks), once with the envs in this process and once with one env per worker process
 (``env.workers`` = the env count, torchrl ``ParallelEnv``; :mod:`dreamsmooth.backends.common.env_pool`).
 The two are measured in turn, ``--repeats`` times each (in-process, workers, in-process, workers,
 ...), so a change in the machine's load hits both; each measurement steps for ``--seconds`` of
@@ -70,15 +70,22 @@ def random_stepper(pool, obs_keys):
     return EnvStepper(pool, RandomActions(), obs_keys, RewardSmoother(kernel="none"))
 
 
-def _time_collect(stepper, n_envs: int, seconds: float, min_steps: int) -> tuple[float, int]:
-    """Agent steps per second of ``stepper.collect``, one lockstep step per call."""
-    steps, start = 0, time.perf_counter()
-    while True:
-        stepper.collect(1, random_policy=True)
+def _time_collect(stepper, n_envs: int, seconds: float, min_steps: int, chunk: int = 16) -> tuple[float, int]:
+    """Agent steps per second of ``stepper.collect``, up to ``chunk`` lockstep steps per call (as
+    the training loop collects: each step's entries are stored while the next one steps), until
+    ``seconds`` and ``min_steps`` are reached."""
+    steps, start, enough = 0, time.perf_counter(), False
+
+    def stop() -> bool:  # the stepper asks after each lockstep step
+        nonlocal steps, enough
         steps += 1
-        elapsed = time.perf_counter() - start
-        if elapsed >= seconds and steps >= min_steps:
-            return steps * n_envs / elapsed, steps * n_envs
+        enough = time.perf_counter() - start >= seconds and steps >= min_steps
+        return enough
+
+    while not enough:
+        stepper.collect(chunk, random_policy=True, should_stop=stop)
+    elapsed = time.perf_counter() - start
+    return steps * n_envs / elapsed, steps * n_envs
 
 
 def env_layout(name: str, options: dict) -> tuple[list[str], int]:
@@ -92,7 +99,8 @@ def env_layout(name: str, options: dict) -> tuple[list[str], int]:
     return keys, repeat
 
 
-def measure(label: str, name: str, options: dict, counts, seconds: float, repeats: int, min_steps: int) -> list[dict]:
+def measure(label: str, name: str, options: dict, counts, seconds: float, repeats: int, min_steps: int,
+            chunk: int = 16) -> list[dict]:
     from dreamsmooth.backends.common.env_pool import RENDER_THREADS_VAR, make_pool, worker_render_threads
 
     rows = []
@@ -109,12 +117,13 @@ def measure(label: str, name: str, options: dict, counts, seconds: float, repeat
         speeds = {0: [], n: []}
         for _ in range(repeats):
             for workers, stepper in ((0, local), (n, remote)):
-                sps, _ = _time_collect(stepper, n, seconds, min_steps)
+                sps, _ = _time_collect(stepper, n, seconds, min_steps, chunk)
                 speeds[workers].append(sps)
         local.envs.close()
         remote.envs.close()
         in_proc, in_workers = statistics.median(speeds[0]), statistics.median(speeds[n])
         row = {"env": label, "name": name, "options": options, "envs": n, "workers": n, "action_repeat": repeat,
+               "chunk": chunk,
                "steps_per_s_in_process": in_proc, "steps_per_s_workers": in_workers,
                "frames_per_s_in_process": in_proc * repeat, "frames_per_s_workers": in_workers * repeat,
                "speedup": in_workers / in_proc, "runs_in_process": speeds[0], "runs_workers": speeds[n],
@@ -302,6 +311,7 @@ def main(argv=None) -> int:
     p.add_argument("--seconds", type=float, default=4.0, help="wall seconds per measurement")
     p.add_argument("--repeats", type=int, default=2, help="measurements per setting, interleaved")
     p.add_argument("--min-steps", type=int, default=3, help="lockstep steps per measurement at least")
+    p.add_argument("--chunk", type=int, default=16, help="lockstep steps per collect call (the loop's chunk)")
     p.add_argument("--json", help="write the rows and the machine here")
     p.add_argument("--overlap", action="store_true", help="measure the overlap of env steps and updates instead")
     p.add_argument("--algo", default="dreamer")
@@ -327,7 +337,7 @@ def main(argv=None) -> int:
         rows = []
         for label in args.envs:
             name, options = DEFAULT_ENVS.get(label, (label, {}))
-            rows += measure(label, name, options, args.counts, args.seconds, args.repeats, args.min_steps)
+            rows += measure(label, name, options, args.counts, args.seconds, args.repeats, args.min_steps, args.chunk)
         info["load_average_after"] = os.getloadavg() if hasattr(os, "getloadavg") else None
         result = {"machine": info, "rows": rows}
     if args.json:
