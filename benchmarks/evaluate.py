@@ -11,7 +11,9 @@ file) when given: the metrics the run logs at its evaluations, under the same na
 checkpoint's ``agent_steps``, ``env_steps`` and ``updates``. With ``out``, the reward curves go to
 ``<out without .json>_curves/`` and, with ``video=true``, the first episode's GIF to
 ``<out without .json>.gif``. Nothing is written into the run dir, and no run lock is taken: a run
-that is training can be evaluated beside it.
+that is training can be evaluated beside it. The eval env is the training loop's: in a worker
+process of its own for a run trained with ``env.workers`` >= 1 (and ``env.eval_worker``), in this
+process otherwise and for a video of the env's ``render_rgb()``.
 
 Keys: ``run_dir`` (required), ``episodes`` (default: the run's ``eval_episodes``), ``out``,
 ``video`` (``true``/``false``, default false; needs ``out``), ``device`` (default: the run's).
@@ -74,7 +76,7 @@ def evaluate_run(run_dir, episodes: int | None = None, out=None, video: bool = F
         first = out.resolve().relative_to(run_dir.resolve()).parts[0]
         if first.startswith(("checkpoint", "replay_log")) or first == "metrics.csv":
             raise SystemExit(f"out: {out} is inside the run's checkpoints or replay; write it elsewhere")
-    trained = eval_only.load_trained(run_dir, device=device)
+    trained = eval_only.load_trained(run_dir, device=device, video="true" if video else "false")
     try:
         n = int(episodes) if episodes is not None else trained.run.eval_episodes
         frames = []

@@ -94,3 +94,53 @@ def test_evaluate_refuses_what_it_cannot_evaluate(finished, tmp_path):
         evaluate_mod.main([f"run_dir={finished}", "episodes=0"])
     with pytest.raises(SystemExit, match="expected key=value with key in run_dir"):
         evaluate_mod.main([f"run_dir={finished}", "steps=3"])
+
+
+def _as_trained_with(run_dir: pathlib.Path, tmp_path: pathlib.Path, **env) -> pathlib.Path:
+    """A copy of ``run_dir`` whose config.yaml sets ``env`` keys (the stored steps do not depend on
+    where the envs stepped: a run trained with env.workers has the same checkpoint)."""
+    import shutil
+
+    copy = tmp_path / "run_workers"
+    shutil.copytree(run_dir, copy)
+    cfg = OmegaConf.load(copy / "config.yaml")
+    for key, value in env.items():
+        cfg.env[key] = value
+    OmegaConf.save(cfg, copy / "config.yaml")
+    return copy
+
+
+def test_a_run_trained_with_env_workers_is_evaluated_in_a_worker_with_the_same_episodes(finished, tmp_path):
+    """env.workers >= 1: the eval env steps in a worker process of its own (as in training) and the
+    greedy episodes are those of the eval env in this process; env.eval_worker=false and a video of
+    the env's render_rgb() keep it here; the run dir is left unchanged."""
+    from dreamsmooth.backends.common import eval_only
+    from dreamsmooth.backends.common.env_pool import WorkerEnv
+
+    ref = evaluate_mod.evaluate_run(finished, episodes=2)  # trained without workers: in this process
+    run_dir = _as_trained_with(finished, tmp_path, workers=1)
+    before = hashes(run_dir)
+    trained = eval_only.load_trained(run_dir)
+    try:
+        assert isinstance(trained.env, WorkerEnv)
+        steps = eval_only.greedy_episodes(trained, 1)
+        procs = trained.env.worker_processes()
+        assert len(procs) == 1 and procs[0].is_alive()
+    finally:
+        trained.close()
+    assert not procs[0].is_alive()
+    assert steps[0].get(("next", "observation")).shape[0] == LENGTH
+    got = evaluate_mod.evaluate_run(run_dir, episodes=2)
+    assert got == ref  # the same seed, the same greedy episodes: every metric equal
+    assert hashes(run_dir) == before
+    trained = eval_only.load_trained(run_dir, video="true")  # spike's video is its render_rgb()
+    try:
+        assert not isinstance(trained.env, WorkerEnv)
+    finally:
+        trained.close()
+    no_worker = _as_trained_with(finished, tmp_path / "no", workers=1, eval_worker=False)
+    trained = eval_only.load_trained(no_worker)
+    try:
+        assert not isinstance(trained.env, WorkerEnv)
+    finally:
+        trained.close()

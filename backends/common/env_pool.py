@@ -510,8 +510,8 @@ class WorkerEnv:
     """One env in a worker process of its own, with an env's unbatched ``reset()`` and
     ``step(td)`` (what :func:`.evaluate.run_episode` calls): a one-env :class:`WorkerEnvs`.
 
-    ``dreamsmooth_name`` and ``action_repeat`` are ``spec_env``'s (an env in this process with the
-    same specs); it has no ``render_rgb`` (its frames are drawn in the worker).
+    ``dreamsmooth_name``, ``action_repeat`` and ``observation_spec`` are ``spec_env``'s (an env in
+    this process with the same specs); it has no ``render_rgb`` (its frames are drawn in the worker).
     """
 
     def __init__(self, name: str, options: dict, seed: int, wrap, spec_env, step_timeout: float = 600.0,
@@ -520,6 +520,7 @@ class WorkerEnv:
                                start_method=start_method)
         self.dreamsmooth_name = getattr(spec_env, "dreamsmooth_name", None)
         self.action_repeat = int(getattr(spec_env, "action_repeat", 1) or 1)
+        self.observation_spec = spec_env.observation_spec
 
     def reset(self) -> TensorDictBase:
         return self.pool.reset([0])[0]
@@ -537,6 +538,13 @@ class WorkerEnv:
         self.pool.close()
 
 
+def eval_in_worker(workers: int | str, num_envs: int, rendered: bool = False) -> bool:
+    """Whether the evaluation env steps in a worker process (:func:`make_eval_env`): where
+    ``workers`` (``env.workers``, or 0 for ``env.eval_worker=false``) resolves to >= 1 for
+    ``num_envs`` envs, unless the video is the env's ``render_rgb()`` (``rendered``)."""
+    return not rendered and resolve_workers(workers, num_envs) >= 1
+
+
 def make_eval_env(name: str, options: dict, seed: int, workers: int | str, num_envs: int, wrap, spec_env=None,
                   rendered: bool = False, step_timeout: float = 600.0):
     """The evaluation env (seed ``seed``, wrapped by ``wrap``): a :class:`WorkerEnv` in a worker
@@ -546,7 +554,7 @@ def make_eval_env(name: str, options: dict, seed: int, workers: int | str, num_e
     specs (the training pool's), built when not given."""
     from .loop import make_env
 
-    if rendered or resolve_workers(workers, num_envs) == 0:
+    if not eval_in_worker(workers, num_envs, rendered):
         return wrap(make_env(name, options, seed))
     if spec_env is None:
         spec_env = wrap(make_env(name, options, seed))

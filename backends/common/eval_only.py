@@ -13,8 +13,11 @@ writes nothing into the run dir; the reward curves and the video of an evaluatio
 training can be evaluated beside it (the newest generation that is intact when it is read).
 
 The env is the loop's evaluation env (:func:`.loop.make_env` of the run's ``env``, seed ``seed +
-10000``, wrapped by the agent's ``wrap_env``), the smoother the run's, and the checkpoint must be
-this run's (:func:`.run_identity.check_resume`).
+10000``, wrapped by the agent's ``wrap_env``), built where the loop builds it
+(:func:`.env_pool.make_eval_env`): in a worker process of its own for a run with ``env.workers``
+>= 1 and ``env.eval_worker`` (the same episodes), else in this process, and in this process too for
+a video of the env's ``render_rgb()``. The smoother is the run's, and the checkpoint must be this
+run's (:func:`.run_identity.check_resume`).
 """
 
 from __future__ import annotations
@@ -46,20 +49,22 @@ class TrainedRun:
 
     run_dir: pathlib.Path
     run: RunConfig
-    env: object
+    env: object  # the eval env: in this process, or an env_pool.WorkerEnv
     agent: object
     smoother: RewardSmoother
     counters: dict  # the checkpoint's agent_steps, updates, episodes
+    spec_env: object = None  # the env in this process the agent was built from (the eval env, or its specs)
 
     @property
     def step(self) -> int:
         return int(self.counters.get("agent_steps", 0))
 
     def close(self) -> None:
-        try:
-            self.env.close()
-        except Exception:  # noqa: BLE001 - closing must not hide an error
-            pass
+        for env in dict.fromkeys(e for e in (self.env, self.spec_env) if e is not None):
+            try:
+                env.close()
+            except Exception:  # noqa: BLE001 - closing must not hide an error
+                pass
 
 
 def run_config(run_dir) -> tuple[dict, RunConfig]:
@@ -78,15 +83,21 @@ def run_config(run_dir) -> tuple[dict, RunConfig]:
     return cfg, RunConfig.from_config(cfg)
 
 
-def load_trained(run_dir, device: str | None = None) -> TrainedRun:
-    """The agent of ``run_dir`` with its newest intact checkpoint's weights (read-only).
+def load_trained(run_dir, device: str | None = None, video="false") -> TrainedRun:
+    """The agent of ``run_dir`` with its newest intact checkpoint's weights (read-only), and its
+    eval env (module docstring).
 
-    ``device``: where the agent runs (default: the run's ``device`` setting). Raises
+    ``device``: where the agent runs (default: the run's ``device`` setting). ``video``: the video
+    :func:`evaluate_trained` will record (``true`` / ``auto`` / ``false``, :func:`.video.resolve`):
+    a video of the env's ``render_rgb()`` keeps the eval env in this process. Raises
     ``FileNotFoundError`` without ``config.yaml``, ``ValueError`` without a checkpoint, and the
     checkpoint's own errors (:mod:`.checkpoint`) for a damaged or unsafe one."""
     from dreamsmooth.backends import registry
 
+    from .env_pool import WorkerEnv, eval_in_worker
     from .loop import make_env
+    from .video import RENDERED
+    from .video import resolve as resolve_video
 
     run_dir = pathlib.Path(run_dir)
     _, run = run_config(run_dir)
@@ -107,7 +118,13 @@ def load_trained(run_dir, device: str | None = None) -> TrainedRun:
         clock.set(int(counters.get("agent_steps", 0)), int(counters.get("updates", 0)))
         agent.bind_clock(clock)
     env = getattr(agent, "wrap_env", lambda e: e)(env)
-    return TrainedRun(run_dir, run, env, agent, RewardSmoother(**run.smooth), counters)
+    rendered = resolve_video(video, env, agent.spec.obs_keys) == [RENDERED]
+    workers = run.env.workers if run.env.eval_worker else 0
+    eval_env = env
+    if eval_in_worker(workers, int(agent.spec.num_envs), rendered):  # the same seed: the same episodes
+        eval_env = WorkerEnv(run.env.name, run.env.make_options(), run.seed + EVAL_SEED_OFFSET,
+                             getattr(agent, "wrap_env", lambda e: e), env)
+    return TrainedRun(run_dir, run, eval_env, agent, RewardSmoother(**run.smooth), counters, spec_env=env)
 
 
 def evaluate_trained(trained: TrainedRun, episodes: int, out_dir=None, on_video=None,
@@ -117,7 +134,8 @@ def evaluate_trained(trained: TrainedRun, episodes: int, out_dir=None, on_video=
     :data:`~.metrics.AGENT_STEPS`, :data:`~.metrics.ENV_STEPS` and :data:`~.metrics.UPDATES`.
     Reward curves go to ``out_dir/curves`` (a removed temporary folder when ``out_dir`` is None);
     ``on_video(frames)`` receives the first episode's video (uint8 ``[T + 1, H, W, 3]``; ``video``:
-    ``true`` / ``auto`` as the run's ``video`` setting, :func:`.video.resolve`)."""
+    ``true`` / ``auto`` as the run's ``video`` setting, :func:`.video.resolve`; a video of the
+    env's ``render_rgb()`` needs ``trained`` loaded with the same ``video``)."""
     from .video import resolve as resolve_video
 
     if int(episodes) < 1:
