@@ -621,9 +621,10 @@ def _decayed_groups(params, decays):
 
 def test_grouped_fused_adam_takes_torch_fused_adams_steps_exactly():
     """GroupedFusedAdam (the fused kernel called once per distinct hyperparameters, groups of equal
-    hyperparameters merged) against torch.optim.Adam(fused=True) on the same groups and gradients:
-    bitwise equal parameters and moments after every step, with a learning-rate change on the way
-    and a step where one parameter has no gradient (which both skip); and against Kingma & Ba's
+    hyperparameters merged, its lists reused while the gradients are written in place) against
+    torch.optim.Adam(fused=True) on the same groups and gradients: bitwise equal parameters and
+    moments after every step, with a learning-rate change on the way and a step where one
+    parameter has no gradient (which both skip); and against Kingma & Ba's
     Adam by hand with the decay d * p in the gradient."""
     torch.manual_seed(0)
     decays = [0.3, 0.1, 0.1, 0.0]
@@ -636,23 +637,30 @@ def test_grouped_fused_adam_takes_torch_fused_adams_steps_exactly():
     moments = [[torch.zeros_like(t), torch.zeros_like(t)] for t in init]
     hand_steps = [0] * len(init)
     for step in range(1, 8):
-        if step == 5:
+        if step == 6:
             for opt in (ours, ref):
                 for group in opt.param_groups:
                     group["lr"] = 3e-3
         grads = [torch.randn_like(t) for t in init]
         with_grad = [i for i in range(len(init)) if not (step == 4 and i == 2)]
-        for params in (ours_p, torch_p):
+        for params in (ours_p, torch_p):  # written in place where there is one, as the ensemble does
             for i, p in enumerate(params):
-                p.grad = grads[i].clone() if i in with_grad else None
+                if i not in with_grad:
+                    p.grad = None
+                elif p.grad is None:
+                    p.grad = grads[i].clone()
+                else:
+                    p.grad.copy_(grads[i])
         ours.step()
         ref.step()
-        if step == 3:  # past the first step: the short path applies, three calls for four groups
-            assert len(ours._kernel_calls()) == 3
+        if step in (2, 3, 5, 6, 7):  # the short path, three calls for four groups, rebuilt after the
+            calls = ours._cached[3]  # step without one gradient (5) and at the lr change (6)
+            assert len(calls) == 3 and (step in (2, 5, 6) or calls is last_calls)
+            last_calls = calls
         for i in with_grad:  # the hand-written Adam, one step count per parameter
             hand_steps[i] += 1
             _adam_by_hand([hand_p[i]], [grads[i] + decays[i] * hand_p[i]], [moments[i]], hand_steps[i],
-                          lr=1e-2 if step < 5 else 3e-3)
+                          lr=1e-2 if step < 6 else 3e-3)
         for a, b, h in zip(ours_p, torch_p, hand_p):
             assert torch.equal(a, b)
             torch.testing.assert_close(a.detach(), h, rtol=1e-5, atol=1e-6)
@@ -662,8 +670,9 @@ def test_grouped_fused_adam_takes_torch_fused_adams_steps_exactly():
 
 
 def test_grouped_fused_adams_state_is_torch_adams():
-    """A state saved by torch.optim.Adam(fused=True) loads into GroupedFusedAdam and the next steps
-    are torch's (and the other way round): the optimiser state layout is Adam's."""
+    """A state saved by torch.optim.Adam(fused=True) loads into GroupedFusedAdam (one that has
+    stepped already) and the next steps are torch's (and the other way round): the optimiser state
+    layout is Adam's."""
     torch.manual_seed(0)
     decays = [0.2, 0.0]
     init = [torch.randn(3, 3), torch.randn(3)]
@@ -674,13 +683,20 @@ def test_grouped_fused_adams_state_is_torch_adams():
         for p, gi in zip(a_p, g):
             p.grad = gi.clone()
         a.step()
-    b_p = [p.detach().clone().requires_grad_(True) for p in a_p]
+    b_p = [torch.zeros_like(p).requires_grad_(True) for p in a_p]
     b = GroupedFusedAdam(_decayed_groups(b_p, decays), lr=1e-2)
+    for _ in range(2):  # steps of its own first (its short path's lists built), then the loaded state
+        for p in b_p:
+            p.grad = torch.ones_like(p)
+        b.step()
+    with torch.no_grad():
+        for p, q in zip(b_p, a_p):
+            p.copy_(q)
     b.load_state_dict(copy.deepcopy(a.state_dict()))
     for g in grads[3:]:
         for params, opt in ((a_p, a), (b_p, b)):
             for p, gi in zip(params, g):
-                p.grad = gi.clone()
+                p.grad.copy_(gi)
             opt.step()
     for x, y in zip(a_p, b_p):
         assert torch.equal(x, y)

@@ -155,7 +155,12 @@ class GaussianEnsemble(nn.Module):
                 self._backprop.pop(next(iter(self._backprop)))
             self._backprop[key] = SiluMlpBackprop(self.layers, xn.shape, xn.dtype, xn.device)
         backprop = self._backprop[key]
-        loss, grad_out, self.max_logvar.grad, self.min_logvar.grad = self._loss_and_output_grad(backprop.forward(xn), yn)
+        loss, grad_out, grad_max, grad_min = self._loss_and_output_grad(backprop.forward(xn), yn)
+        for p, g in ((self.max_logvar, grad_max), (self.min_logvar, grad_min)):
+            if p.grad is None or p.grad.shape != g.shape or p.grad.dtype != g.dtype:
+                p.grad = g
+            else:  # in place: the optimiser's step reuses its lists while the gradient tensors stay
+                p.grad.copy_(g)
         backprop.backward(grad_out)
         return float(loss)
 
