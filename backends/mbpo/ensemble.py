@@ -186,11 +186,11 @@ class GaussianEnsemble(nn.Module):
         inv_var = torch.neg(logvar).exp_()
         t = torch.mul(err, err).mul_(inv_var)
         nll = torch.add(t, logvar)
-        scale = torch.full((), 1.0 / (mean.shape[2] * d), dtype=out.dtype, device=out.device)
+        scale = 1.0 / (mean.shape[2] * d)  # c, or c w [E, D, N] with beta-NLL weights
         if self.nll_beta > 0.0:
             weight = torch.exp(self.nll_beta * logvar)
             nll = nll.mul_(weight)
-            scale = scale * weight
+            scale = weight.mul_(scale)
         self.last_reward_nll = nll[:, 0].mean()
         loss = nll.mean(dim=(1, 2)).sum() + 0.01 * (self.max_logvar.sum() - self.min_logvar.sum())
         grad_out = torch.empty_like(out)

@@ -8,8 +8,9 @@ Two costs per configuration and thread count, each the median over ``--repeats``
   layers, Gaussian NLL with learned log-variance bounds on ``[E, B=256, in]`` bootstrapped batches,
   Adam lr 1e-3 with L2 weight decay). Ours: :meth:`GaussianEnsemble.train_step`, the call
   :meth:`~GaussianEnsemble.fit` makes per minibatch (loss and its gradient by the written-out
-  passes of :mod:`dreamsmooth.backends.mbpo.backprop`, fused Adam whose parameter groups carry the
-  per-layer decays, ``float(loss)``). mbrl-lib: ``GaussianMLP.update(x, optimizer,
+  passes of :mod:`dreamsmooth.backends.mbpo.backprop`, torch's fused Adam kernel with the per-layer
+  decays in its parameter groups, stepped by :class:`~dreamsmooth.backends.mbpo.adam.GroupedFusedAdam`,
+  ``float(loss)``). mbrl-lib: ``GaussianMLP.update(x, optimizer,
   target)`` (what its ``ModelTrainer`` calls per batch: loss, backward, the gradient norm, Adam step,
   ``loss.item()``), ``torch.optim.Adam(weight_decay=5e-5)`` as its MBPO configs.
 * **SAC update**: one SAC gradient step on a batch of 256 (2 Qs with target networks, tanh Gaussian
