@@ -1,7 +1,8 @@
 """MBPO's model step and SAC update before and after a change, beside mbrl-lib 0.2.0's, at 1 thread.
 
 ``--before`` is a folder holding an earlier version's ``ensemble.py`` and ``sac.py`` of
-``backends/mbpo`` (imported as a package of their own, so that both versions run in one process);
+``backends/mbpo``, with the modules they import relatively (``backprop.py``, ``adam.py``) where
+that version has them (imported as a package of their own, so that both versions run in one process);
 "after" is the installed tree. Per configuration (the sizes of ``mbpo_vs_mbrl.py``) it times
 ``GaussianEnsemble.train_step`` on one ``[E=7, B=256]`` batch and ``Sac.step`` on one batch of 256
 (both versions with the same seed and sizes; "after" with the agent's in-place actor ReLUs), and
@@ -9,7 +10,7 @@ mbrl-lib's model ``update`` and SAC ``update_parameters``, the calls alternating
 order flipping every round); it prints and writes the min and median over rounds of the process
 CPU time per call (ms)::
 
-    mkdir -p <dir> && for f in ensemble sac; do git show <commit>:backends/mbpo/$f.py > <dir>/$f.py; done
+    mkdir -p <dir> && for f in ensemble sac backprop; do git show <commit>:backends/mbpo/$f.py > <dir>/$f.py; done
     PYTHONPATH=<mbrl dir> python benchmarks/speed/mbpo_before_after.py --before <dir> --json out.json
 """
 
