@@ -669,6 +669,28 @@ def test_grouped_fused_adam_takes_torch_fused_adams_steps_exactly():
                 assert torch.equal(ours.state[a][key], ref.state[b][key])
 
 
+def test_grouped_fused_adam_hands_a_flag_it_does_not_cover_to_torch_adam():
+    """maximize switched on after GroupedFusedAdam's short path has run (its lists kept): the next
+    steps are torch.optim.Adam(fused=True)'s with maximize, bitwise."""
+    torch.manual_seed(0)
+    ours_p = torch.randn(4).requires_grad_(True)
+    torch_p = ours_p.detach().clone().requires_grad_(True)
+    ours, ref = GroupedFusedAdam([ours_p], lr=1e-2), torch.optim.Adam([torch_p], lr=1e-2, fused=True)
+    for step in range(6):
+        g = torch.randn(4)
+        for p in (ours_p, torch_p):
+            if p.grad is None:
+                p.grad = g.clone()
+            else:
+                p.grad.copy_(g)
+        if step == 3:
+            for opt in (ours, ref):
+                opt.param_groups[0]["maximize"] = True
+        ours.step()
+        ref.step()
+        assert torch.equal(ours_p, torch_p), step
+
+
 def test_grouped_fused_adams_state_is_torch_adams():
     """A state saved by torch.optim.Adam(fused=True) loads into GroupedFusedAdam (one that has
     stepped already) and the next steps are torch's (and the other way round): the optimiser state

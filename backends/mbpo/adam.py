@@ -47,7 +47,8 @@ class GroupedFusedAdam(torch.optim.Adam):
     def _cached_kernel_calls(self) -> dict | None:
         """:meth:`_kernel_calls`, reused while the hyperparameters, the state dict and every
         parameter's gradient tensor are the ones it was built from (gradients written in place)."""
-        hyper = [(g["lr"], g["betas"], g["eps"], g["weight_decay"], len(g["params"])) for g in self.param_groups]
+        hyper = [(g["lr"], g["betas"], g["eps"], g["weight_decay"], len(g["params"]), g.get("fused"),
+                  *(g.get(flag, False) for flag in _FLAGS_OFF)) for g in self.param_groups]
         grads = [p.grad for g in self.param_groups for p in g["params"]]
         cached = self._cached
         if (cached is not None and cached[0] == hyper and cached[1] is self.state
