@@ -31,8 +31,8 @@ A script that trains with ``env.workers`` must guard its entry point (``if __nam
 "__main__":``): every worker process imports the main script again, as multiprocessing does.
 
 Both present the same interface to :class:`~.collect.EnvStepper`: ``reset(indices)``,
-``step(tds, meanwhile=None)`` (one unbatched TensorDict per env, all envs), ``rand_action(i, td)``, ``set_seed(i, seed)``, ``spec_env`` (an env with one env's
-specs) and ``close()``.
+``step(tds, meanwhile=None)`` (one unbatched TensorDict per env, all envs), ``rand_action(i, td)``,
+``set_seed(i, seed)``, ``spec_env`` (an env with one env's specs) and ``close()``.
 
 What does not change with the worker count (``tests/test_env_workers.py`` compares the stored
 replay of ``workers=0`` and ``workers=2`` entry by entry):
