@@ -279,8 +279,9 @@ def test_the_eval_env_in_a_worker_gives_the_episodes_of_the_in_process_one():
 def test_work_while_the_envs_step_changes_no_entry_its_error_comes_after_the_step_and_a_dead_worker_fails():
     """Work run while the envs step (the stepper's ``between``, ``step(meanwhile=...)``) changes no
     stored entry, in-process or in workers; an error it raises comes after the step was received
-    (the next steps are those of a pool without the error); a worker killed during it ends the step
-    with the error naming the env and the worker."""
+    (the next steps are those of a pool without the error); a worker killed during it ends the run
+    (at that step, or the next where its answer was sent first) with the error naming the env and
+    the worker."""
     from dreamsmooth.backends.common.actions import unit_action_env
     from dreamsmooth.backends.common.collect import EnvStepper
     from dreamsmooth.backends.common.env_pool import EnvWorkerError, make_pool
@@ -328,8 +329,10 @@ def test_work_while_the_envs_step_changes_no_entry_its_error_comes_after_the_ste
             tds = pool.reset([0, 1])
             for i, td in enumerate(tds):
                 td.set("action", pool.rand_action(i, td))
+            pid = pool.worker_processes()[1].pid
             with pytest.raises(EnvWorkerError, match=r"env worker 1 \(pid \d+\) of 'spike' stopped"):
-                pool.step(tds, meanwhile=lambda: os.kill(pool.worker_processes()[1].pid, signal.SIGKILL))
+                pool.step(tds, meanwhile=lambda: os.kill(pid, signal.SIGKILL))
+                pool.step(tds)  # where the worker had sent its answer before it was killed
         pool.close()
     # between(steps left) at every lockstep step: 15, 14, ..., 1 per collect call
     assert [left for w, left in calls if w == 0] == list(range(15, 0, -1)) * 2
