@@ -22,6 +22,7 @@ import argparse
 import csv
 import statistics
 import sys
+import textwrap
 from pathlib import Path
 
 
@@ -84,7 +85,7 @@ def draw(groups: dict, png: Path, threshold: float, random: float | None) -> Non
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (curves, bars) = plt.subplots(1, 2, figsize=(10, 3.8), gridspec_kw={"width_ratios": [2, 1]})
+    fig, (curves, bars) = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={"width_ratios": [2, 1]})
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, (label, runs) in enumerate(groups.items()):
         c = colours[i % len(colours)]
@@ -104,7 +105,7 @@ def draw(groups: dict, png: Path, threshold: float, random: float | None) -> Non
     curves.set_xlabel("agent steps")
     curves.set_ylabel("greedy eval return")
     curves.legend(fontsize="small", loc="upper left")
-    bars.set_xticks(range(len(groups)), list(groups), fontsize="small", rotation=15)
+    bars.set_xticks(range(len(groups)), [textwrap.fill(g, 14) for g in groups], fontsize="x-small")
     bars.set_title("last evaluation: median (bar), seeds (points)", fontsize="small")
     note = f"dashed: {threshold:g}" + (f", dotted: random policy {random:g}" if random is not None else "")
     fig.suptitle(f"MBPO tiny, dmc-cartpole-balance ({note})", fontsize="medium")

@@ -1,0 +1,70 @@
+algo:
+  name: mbpo
+  entry: dreamsmooth.backends.mbpo:train
+  preset: tiny
+  observations:
+  - observation
+  ensemble_size: null
+  num_elites: null
+  model_hidden: null
+  model_layers: null
+  model_lr: null
+  model_weight_decay: null
+  model_batch_size: null
+  holdout_ratio: null
+  max_holdout: null
+  model_patience: null
+  max_model_epochs: null
+  model_nll_beta: null
+  model_train_every: null
+  rollout_batch_size: null
+  rollout_schedule: null
+  epoch_length: null
+  model_retain_epochs: null
+  real_ratio: null
+  deterministic_rollouts: null
+  sac_hidden: null
+  sac_layers: null
+  lr: null
+  batch_size: null
+  gamma: null
+  tau: null
+  target_entropy: null
+  alpha_init: null
+  update_ratio: null
+  learning_starts: null
+  buffer_size: null
+  collect_steps: null
+  num_envs: null
+  demos: null
+  num_demos: null
+  pretrain_steps: null
+env:
+  name: dmc-cartpole-balance
+  options: {}
+  workers: 0
+  overlap: false
+  eval_worker: true
+  record_state: false
+smooth:
+  kernel: none
+  gamma: 1.0
+  boundary: return_preserving
+seed: 0
+replay:
+  oversample_sparse: 0.0
+  sparse_threshold: 50
+  sparse_reward: smoothed
+steps: 20000
+eval_every: 2000
+eval_episodes: 2
+checkpoint_every: 4000
+checkpoint_minutes: 5
+log_every: 1000
+device: cpu
+logger: csv
+video: auto
+threads: 1
+progress: false
+plot: false
+resume: auto
