@@ -7,9 +7,24 @@ The user-facing core is two objects::
     rb = ReplayBuffer(storage=LazyTensorStorage(100_000), transform=RewardSmoothing(smoother))
 """
 
-from .kernels import KERNEL_NAMES, Kernel, make_kernel
-from .replay_transform import RewardSmoothing
-from .smoother import BOUNDARIES, RewardSmoother
+import importlib
+
+# name -> the module that defines it; imported on first use (PEP 562), so that a script reading only
+# ``dreamsmooth.backends.common.metrics`` (plot.py) does not load torch and torchrl to answer --help
+_EXPORTS = {"RewardSmoother": ".smoother", "BOUNDARIES": ".smoother", "RewardSmoothing": ".replay_transform",
+            "Kernel": ".kernels", "make_kernel": ".kernels", "KERNEL_NAMES": ".kernels"}
 
 __all__ = ["RewardSmoother", "RewardSmoothing", "Kernel", "make_kernel", "KERNEL_NAMES", "BOUNDARIES"]
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -61,18 +61,21 @@ def test_start_up_answers_without_torch(tmp_path, args, code, expected, stream):
 
 
 
-SCRIPTS = [  # (script, args, expected exit code, text expected in stdout)
-    ("reward_prediction.py", ["--help"], 0, "== Config =="),
-    ("main_job.py", ["--help"], 0, "usage"),
+SCRIPTS = [  # (script, args, expected exit code, text expected in stdout, packages it may import)
+    ("reward_prediction.py", ["--help"], 0, "== Config ==", ()),
+    ("main_job.py", ["--help"], 0, "usage", ()),
+    # plot.py reads the metric names from dreamsmooth.backends.common.metrics: the package itself
+    # may load, torch and torchrl may not (the package __init__s import them on first use)
+    ("plot.py", ["--help"], 0, "usage", ("dreamsmooth",)),
 ]
 
 
-@pytest.mark.parametrize("script,args,code,expected", SCRIPTS, ids=[s[0] for s in SCRIPTS])
-def test_other_entry_points_answer_help_without_torch(tmp_path, script, args, code, expected):
+@pytest.mark.parametrize("script,args,code,expected,allowed", SCRIPTS, ids=[s[0] for s in SCRIPTS])
+def test_other_entry_points_answer_help_without_torch(tmp_path, script, args, code, expected, allowed):
     proc = subprocess.run([sys.executable, "-c", WRAPPER, str(ROOT / "benchmarks" / script), *args],
                           capture_output=True, text=True, timeout=300, cwd=tmp_path)
     marker = [ln for ln in proc.stderr.splitlines() if ln.startswith("MODULES=")]
     assert proc.returncode == code and marker, proc.stderr[-3000:]
     assert expected in proc.stdout, proc.stdout[-2000:]
     modules = set(json.loads(marker[-1][len("MODULES="):]))
-    assert not modules & set(HEAVY), sorted(modules & set(HEAVY))
+    assert not modules & (set(HEAVY) - set(allowed)), sorted(modules & (set(HEAVY) - set(allowed)))

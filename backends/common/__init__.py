@@ -15,7 +15,20 @@
 - :mod:`.progress`: progress reporting to the harness's progress bar.
 """
 
-from . import checkpoint, diagnostics, metrics, progress, run_logger
-from .run_logger import RunLogger
+import importlib
 
 __all__ = ["RunLogger", "checkpoint", "diagnostics", "metrics", "progress", "run_logger"]
+_SUBMODULES = {"checkpoint", "diagnostics", "metrics", "progress", "run_logger"}
+
+
+def __getattr__(name: str):
+    # imported on first use (PEP 562): reading the metric names (metrics.py) loads no torch
+    if name in _SUBMODULES:
+        return importlib.import_module(f".{name}", __name__)
+    if name == "RunLogger":
+        return importlib.import_module(".run_logger", __name__).RunLogger
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
