@@ -75,6 +75,12 @@ class EnvConfig:
     overlap: bool = False
     eval_worker: bool = True
 
+    @property
+    def eval_workers(self) -> int | str:
+        """The ``workers`` setting the evaluation env follows (:func:`.env_pool.make_eval_env`):
+        ``workers``, or ``0`` (this process) with ``eval_worker`` false."""
+        return self.workers if self.eval_worker else 0
+
     def make_options(self) -> dict:
         """The options :func:`.loop.make_env` takes: ``options`` plus ``record_state`` when set."""
         return {**self.options, "record_state": True} if self.record_state else dict(self.options)

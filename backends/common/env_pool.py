@@ -538,6 +538,10 @@ class WorkerEnv:
         self.pool.close()
 
 
+#: the evaluation env's seed is the run's seed plus this (training env i: seed + i)
+EVAL_SEED_OFFSET = 10_000
+
+
 def eval_in_worker(workers: int | str, num_envs: int, rendered: bool = False) -> bool:
     """Whether the evaluation env steps in a worker process (:func:`make_eval_env`): where
     ``workers`` (``env.workers``, or 0 for ``env.eval_worker=false``) resolves to >= 1 for

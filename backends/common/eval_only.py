@@ -35,13 +35,10 @@ from dreamsmooth import RewardSmoother
 from . import checkpoint, metrics
 from .agent import LoopClock
 from .config import RunConfig
+from .env_pool import EVAL_SEED_OFFSET
 from .evaluate import evaluate, run_episode
 from .run_identity import check_resume
 from .runtime import setup as setup_runtime
-
-#: the eval env's seed offset (the loop's)
-EVAL_SEED_OFFSET = 10_000
-
 
 @dataclasses.dataclass
 class TrainedRun:
@@ -119,9 +116,8 @@ def load_trained(run_dir, device: str | None = None, video="false") -> TrainedRu
         agent.bind_clock(clock)
     env = getattr(agent, "wrap_env", lambda e: e)(env)
     rendered = resolve_video(video, env, agent.spec.obs_keys) == [RENDERED]
-    workers = run.env.workers if run.env.eval_worker else 0
     eval_env = env
-    if eval_in_worker(workers, int(agent.spec.num_envs), rendered):  # the same seed: the same episodes
+    if eval_in_worker(run.env.eval_workers, int(agent.spec.num_envs), rendered):  # the same seed: the same episodes
         eval_env = WorkerEnv(run.env.name, run.env.make_options(), run.seed + EVAL_SEED_OFFSET,
                              getattr(agent, "wrap_env", lambda e: e), env)
     return TrainedRun(run_dir, run, eval_env, agent, RewardSmoother(**run.smooth), counters, spec_env=env)

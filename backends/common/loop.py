@@ -275,7 +275,7 @@ def train(cfg, run_dir, build_agent) -> dict[str, float]:
         nonlocal eval_env, t_log
         if eval_env is None:  # in a worker process of its own with env.eval_worker (env_pool.py)
             eval_env = env_pool.make_eval_env(
-                env_name, env_options, seed + 10_000, run.env.workers if run.env.eval_worker else 0, num_envs,
+                env_name, env_options, seed + env_pool.EVAL_SEED_OFFSET, run.env.eval_workers, num_envs,
                 wrap, spec_env=envs.spec_env, rendered=list(video_keys) == [VIDEO_RENDERED])
         step = counters["agent_steps"]
         progress.phase("eval", done=0, total=eval_episodes, unit="eval steps")

@@ -89,10 +89,11 @@ def draw(groups: dict, png: Path, threshold: float, random: float | None) -> Non
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, (label, runs) in enumerate(groups.items()):
         c = colours[i % len(colours)]
-        steps = sorted({s for pts in runs.values() for s, _ in pts})
+        by_step = [dict(pts) for pts in runs.values()]
+        steps = sorted({s for returns in by_step for s in returns})
         for pts in runs.values():
             curves.plot(*zip(*pts), color=c, alpha=0.3, lw=0.8)
-        med = [statistics.median(dict(pts)[s] for pts in runs.values() if s in dict(pts)) for s in steps]
+        med = [statistics.median(returns[s] for returns in by_step if s in returns) for s in steps]
         curves.plot(steps, med, color=c, lw=2, label=f"{label} (n={len(runs)})")
         finals = [pts[-1][1] for pts in runs.values()]
         bars.bar(i, statistics.median(finals), color=c, alpha=0.6)
