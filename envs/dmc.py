@@ -15,6 +15,8 @@ every step at which the task is solved on at least one of the repeated steps.
 
 from __future__ import annotations
 
+import collections
+
 from torchrl.envs import (
     CatTensors,
     Compose,
@@ -116,6 +118,54 @@ def _repeat_env(dm_env, repeat: int):
     return _Repeat(dm_env)
 
 
+def _pixels_env(env, *, pixels_only: bool, size: int, camera: int):
+    """dm_control's pixels wrapper (observation ``"pixels"``, uint8 ``[size, size, 3]``, beside
+    the state entries unless ``pixels_only``) rendering every frame through one kept
+    ``dm_control.mujoco.Camera``.
+
+    ``Physics.render`` builds a ``Camera`` (and with it a fresh ``MjvScene``) for each frame and
+    frees it after; at 64x64 that set-up is a noticeable share of a frame's CPU. A kept camera
+    renders the same images (its scene is rebuilt from the physics at every render); it is made
+    anew if the env's physics object changes.
+    """
+    from dm_control.mujoco import Camera
+    from dm_control.suite.wrappers import pixels as dm_pixels
+
+    class _KeptCameraPixels(dm_pixels.Wrapper):
+        def __init__(self):
+            super().__init__(env, pixels_only=pixels_only,
+                             render_kwargs={"height": size, "width": size, "camera_id": camera})
+            self._camera = None
+
+        def render_pixels(self):
+            physics = self._env.physics
+            if self._camera is None or self._camera._physics is not physics:  # noqa: SLF001
+                self._free_camera()
+                self._camera = Camera(physics, height=size, width=size, camera_id=camera)
+            return self._camera.render()
+
+        def _add_pixel_observation(self, time_step):
+            if self._pixels_only:
+                observation = collections.OrderedDict()
+            elif self._observation_is_dict:
+                observation = type(time_step.observation)(time_step.observation)
+            else:
+                observation = collections.OrderedDict([(dm_pixels.STATE_KEY, time_step.observation)])
+            observation[self._observation_key] = self.render_pixels()
+            return time_step._replace(observation=observation)
+
+        def _free_camera(self):
+            if self._camera is not None:
+                self._camera._scene.free()  # noqa: SLF001 (as Physics.render frees its camera's scene)
+                self._camera = None
+
+        def close(self):
+            self._free_camera()
+            return self._env.close()
+
+    return _KeptCameraPixels()
+
+
 def _numpy_compat() -> None:
     """dm_control 1.0.28's quadruped calls ``np.in1d``, removed in NumPy 2.4."""
     import numpy as np
@@ -176,13 +226,8 @@ def make(
     state_keys = list(dm_env.observation_spec().keys())
 
     if pixels:
-        from dm_control.suite.wrappers import pixels as dm_pixels
-
-        wrapped = dm_pixels.Wrapper(
-            _repeat_env(dm_env, action_repeat),
-            pixels_only=not with_state,
-            render_kwargs={"height": size, "width": size, "camera_id": camera},
-        )
+        wrapped = _pixels_env(_repeat_env(dm_env, action_repeat), pixels_only=not with_state, size=size,
+                              camera=camera)
         base = DMControlWrapper(wrapped, device=device)
     else:
         base = DMControlWrapper(dm_env, frame_skip=action_repeat, device=device)

@@ -118,3 +118,33 @@ def test_dmc_fast_render_changes_the_model_and_the_image():
     assert a.shape == b.shape == (3, 64, 64)
     assert not torch.equal(a, b)
     assert (a.float() - b.float()).abs().mean() < 40  # same scene, different shading
+
+
+@pytest.mark.parametrize("with_state", [False, True])
+def test_dmc_pixels_kept_camera_match_physics_render(with_state, monkeypatch):
+    """The pixel env renders through one kept camera: each frame equals dm_control's own
+    ``Physics.render`` of the same state (the reference), state entries unchanged, and the
+    camera is built once for the env's life, not once per frame."""
+    from dm_control import mujoco as dm_mujoco
+
+    built = []
+    original_init = dm_mujoco.Camera.__init__
+
+    def counting_init(self, *args, **kwargs):
+        built.append(1)
+        original_init(self, *args, **kwargs)
+
+    env = make("dmc-cartpole-swingup-pixel", seed=0, with_state=with_state)
+    monkeypatch.setattr(dm_mujoco.Camera, "__init__", counting_init)
+    physics = env.dmc_physics
+    td = env.reset()
+    torch.manual_seed(0)
+    for _ in range(30):
+        td = env.rand_step(td)["next"]
+        reference = physics.render(height=64, width=64, camera_id=0)  # builds its own camera: counted
+        np.testing.assert_array_equal(td["pixels"].permute(1, 2, 0).numpy(), reference)
+        if with_state:  # cartpole's observation: cart position, pole cos/sin, velocities
+            expected = np.concatenate([physics.bounded_position(), physics.velocity()]).astype(np.float32)
+            np.testing.assert_allclose(td["observation"].numpy(), expected, rtol=1e-6)
+    assert len(built) == 30 + 1  # 30 references, and the env's first render after the patch
+    env.close()
