@@ -69,14 +69,34 @@ def _classes():
             if fast_render:
                 apply_fast_render(self.physics.model.ptr)
 
+        def _camera(self):
+            """Upstream's free camera, built once and kept: upstream (as ``Physics.render``)
+            builds one with a fresh ``MjvScene`` per frame, the same images at a cost per frame;
+            built anew if the physics object changes."""
+            camera = getattr(self, "_kept_camera", None)
+            if camera is None or camera._physics is not self.physics:  # noqa: SLF001
+                self._free_camera()
+                s = self._render_size
+                camera = dm_mujoco.Camera(physics=self.physics, height=s, width=s, camera_id=-1)
+                cam = camera._render_camera  # noqa: SLF001 (upstream's free camera setup)
+                cam.distance, cam.azimuth, cam.elevation = 1.8, 90, -60
+                cam.lookat[:] = [0, 0.535, 1.1]
+                self._kept_camera = camera
+            return camera
+
+        def _free_camera(self):
+            camera = getattr(self, "_kept_camera", None)
+            if camera is not None:
+                camera._scene.free()  # noqa: SLF001
+                self._kept_camera = None
+
+        def close(self):
+            self._free_camera()
+            return super().close()
+
         def render(self, mode="rgb_array", resize=True):
             s = self._render_size
-            camera = dm_mujoco.Camera(physics=self.physics, height=s, width=s, camera_id=-1)
-            cam = camera._render_camera  # noqa: SLF001 (upstream's free camera setup)
-            cam.distance, cam.azimuth, cam.elevation = 1.8, 90, -60
-            cam.lookat[:] = [0, 0.535, 1.1]
-            image = camera.render(depth=False, segmentation=False)
-            camera._scene.free()  # noqa: SLF001
+            image = self._camera().render(depth=False, segmentation=False)
             if not resize:
                 return image
             k = s / 120.0  # upstream's crop box is for a 120 px frame

@@ -208,3 +208,35 @@ def test_scripted_policy_bad_input_names_the_problem():
         ScriptedDeskPolicy(version=3)
     with pytest.raises(ValueError, match=r"state observation \[n, 76\]"):
         ScriptedDeskPolicy().act({"observation": torch.zeros(1, 10)}, ScriptedDeskPolicy().initial_state(1))
+
+
+def test_robodesk_pixels_kept_camera_matches_a_fresh_camera_per_frame(monkeypatch):
+    """Frames come from one kept camera: each equals a camera built for that frame with
+    upstream's free-camera setup (the reference), and no camera is built per step."""
+    import numpy as np
+    from dm_control import mujoco as dm_mujoco
+
+    env = make("robodesk-pixel", seed=0, fast_render=True)
+    desk = env.base_env._env.desk
+    td = env.reset()
+    built = []
+    original_init = dm_mujoco.Camera.__init__
+
+    def counting_init(self, *args, **kwargs):
+        built.append(1)
+        original_init(self, *args, **kwargs)
+
+    monkeypatch.setattr(dm_mujoco.Camera, "__init__", counting_init)
+    torch.manual_seed(0)
+    for _ in range(5):
+        td = env.rand_step(td)["next"]
+        s = desk._render_size
+        fresh = dm_mujoco.Camera(physics=desk.physics, height=s, width=s, camera_id=-1)
+        cam = fresh._render_camera
+        cam.distance, cam.azimuth, cam.elevation = 1.8, 90, -60
+        cam.lookat[:] = [0, 0.535, 1.1]
+        reference = fresh.render()
+        fresh._scene.free()
+        np.testing.assert_array_equal(desk.render(resize=False), reference)
+    assert len(built) == 5  # the references only
+    env.close()

@@ -1,13 +1,16 @@
-"""What does rendering DMC pixels through one kept camera save per agent step?
+"""What does rendering pixels through one kept camera save per agent step (DMC, RoboDesk)?
 
-dm_control's ``Physics.render`` builds a ``Camera`` (with a fresh ``MjvScene``) for every frame;
-``dreamsmooth.envs.dmc`` keeps one per env (same images: ``tests/test_envs_dmc.py``). This steps
-one pixel env in this process with random actions, dm_control's stock pixels wrapper and the kept
-camera in turn (``--repeats`` times ``--seconds`` each), and prints the median ms per agent step
-of each and their ratio, at llvmpipe's default render threads or whatever ``LP_NUM_THREADS`` says::
+dm_control's ``Physics.render`` and upstream RoboDesk build a ``Camera`` (with a fresh
+``MjvScene``) for every frame; ``dreamsmooth.envs.dmc`` and ``dreamsmooth.envs.robodesk`` keep one
+per env (same images: ``tests/test_envs_dmc.py``, ``tests/test_envs_robodesk.py``). This steps two
+copies of one pixel env in this process with random actions, one freeing its camera after every
+frame (so building one per frame, as before) and one keeping it, in turn (``--repeats`` times
+``--seconds`` each), and prints the median ms per agent step of each and their ratio, at
+llvmpipe's default render threads or whatever ``LP_NUM_THREADS`` says; ``name:fast`` builds the env
+with ``fast_render``::
 
-    python benchmarks/investigations/dmc_kept_camera.py dmc-cartpole-swingup-pixel dmc-walker-walk-pixel
-    LP_NUM_THREADS=0 python benchmarks/investigations/dmc_kept_camera.py dmc-cartpole-swingup-pixel
+    python benchmarks/investigations/kept_camera.py dmc-cartpole-swingup-pixel robodesk-pixel:fast
+    LP_NUM_THREADS=0 python benchmarks/investigations/kept_camera.py dmc-cartpole-swingup-pixel
 """
 
 from __future__ import annotations
@@ -20,24 +23,25 @@ import time
 import torch
 
 import dreamsmooth.envs as envs  # first: chooses MUJOCO_GL before dm_control loads
-from dreamsmooth.envs import dmc
 
 
-def stock_pixels_env(env, *, pixels_only: bool, size: int, camera: int):
-    from dm_control.suite.wrappers import pixels as dm_pixels
+def make(name: str, per_frame: bool):
+    """The env, and (``per_frame``) its renderer made to free the kept camera after every frame."""
+    base, _, flag = name.partition(":")
+    env = envs.make(base, seed=0, **({"fast_render": True} if flag == "fast" else {}))
+    if per_frame:
+        inner = env.base_env._env  # noqa: SLF001
+        owner = inner.desk if hasattr(inner, "desk") else inner  # RoboDesk's Desk, or DMC's pixels wrapper
+        render = owner.render if hasattr(inner, "desk") else owner.render_pixels
+        name_of = "render" if hasattr(inner, "desk") else "render_pixels"
 
-    return dm_pixels.Wrapper(env, pixels_only=pixels_only,
-                             render_kwargs={"height": size, "width": size, "camera_id": camera})
+        def render_then_free(*args, **kwargs):
+            image = render(*args, **kwargs)
+            owner._free_camera()  # noqa: SLF001
+            return image
 
-
-def make(name: str, stock: bool):
-    kept = dmc._pixels_env  # noqa: SLF001
-    if stock:
-        dmc._pixels_env = stock_pixels_env  # noqa: SLF001
-    try:
-        return envs.make(name, seed=0)
-    finally:
-        dmc._pixels_env = kept  # noqa: SLF001
+        setattr(owner, name_of, render_then_free)
+    return env
 
 
 def ms_per_step(env, state: dict, seconds: float) -> float:
@@ -61,7 +65,7 @@ def main() -> None:
     print(f"LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS', 'default')}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
           f"load {os.getloadavg()[0]:.2f}")
     for name in args.envs:
-        sides = {"stock": make(name, True), "kept": make(name, False)}
+        sides = {"stock": make(name, True), "kept": make(name, False)}  # stock: a camera per frame
         states = {k: {"td": env.reset()} for k, env in sides.items()}
         for k, env in sides.items():
             ms_per_step(env, states[k], 1.0)  # warm-up
