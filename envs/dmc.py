@@ -28,7 +28,7 @@ from torchrl.envs import (
 )
 
 from .common import ThresholdRewardSource, require
-from .rendering import apply_fast_render
+from .rendering import KeptCamera, apply_fast_render
 
 ACTION_REPEAT = 2
 IMAGE_SIZE = 64
@@ -120,47 +120,28 @@ def _repeat_env(dm_env, repeat: int):
 
 def _pixels_env(env, *, pixels_only: bool, size: int, camera: int):
     """dm_control's pixels wrapper (observation ``"pixels"``, uint8 ``[size, size, 3]``, beside
-    the state entries unless ``pixels_only``) rendering every frame through one kept
-    ``dm_control.mujoco.Camera``.
-
-    ``Physics.render`` builds a ``Camera`` (and with it a fresh ``MjvScene``) for each frame and
-    frees it after; at 64x64 that set-up is a noticeable share of a frame's CPU. A kept camera
-    renders the same images (its scene is rebuilt from the physics at every render); it is made
-    anew if the env's physics object changes.
-    """
-    from dm_control.mujoco import Camera
+    the state entries unless ``pixels_only``) rendering through a :class:`.rendering.KeptCamera`
+    instead of ``Physics.render``'s new camera per frame (the same images)."""
     from dm_control.suite.wrappers import pixels as dm_pixels
 
     class _KeptCameraPixels(dm_pixels.Wrapper):
         def __init__(self):
             super().__init__(env, pixels_only=pixels_only,
                              render_kwargs={"height": size, "width": size, "camera_id": camera})
-            self._camera = None
+            self.camera = KeptCamera(size, size, camera)
 
-        def render_pixels(self):
-            physics = self._env.physics
-            if self._camera is None or self._camera._physics is not physics:  # noqa: SLF001
-                self._free_camera()
-                self._camera = Camera(physics, height=size, width=size, camera_id=camera)
-            return self._camera.render()
-
-        def _add_pixel_observation(self, time_step):
+        def _add_pixel_observation(self, time_step):  # dm_control's, with the kept camera
             if self._pixels_only:
                 observation = collections.OrderedDict()
             elif self._observation_is_dict:
                 observation = type(time_step.observation)(time_step.observation)
             else:
                 observation = collections.OrderedDict([(dm_pixels.STATE_KEY, time_step.observation)])
-            observation[self._observation_key] = self.render_pixels()
+            observation[self._observation_key] = self.camera.render(self._env.physics)
             return time_step._replace(observation=observation)
 
-        def _free_camera(self):
-            if self._camera is not None:
-                self._camera._scene.free()  # noqa: SLF001 (as Physics.render frees its camera's scene)
-                self._camera = None
-
         def close(self):
-            self._free_camera()
+            self.camera.free()
             return self._env.close()
 
     return _KeptCameraPixels()

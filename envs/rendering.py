@@ -1,6 +1,6 @@
-"""Headless MuJoCo rendering: backend choice and the ``fast_render`` switch.
+"""Headless MuJoCo rendering: backend choice, the ``fast_render`` switch, a kept camera.
 
-Nothing here imports mujoco. :func:`configure_gl` must run before the first
+Nothing here imports mujoco at import time. :func:`configure_gl` must run before the first
 ``import mujoco`` / ``import dm_control`` of the process, because both read
 ``MUJOCO_GL`` once, at import time; ``dreamsmooth.envs`` calls it on import.
 """
@@ -13,7 +13,7 @@ import os
 import sys
 import warnings
 
-__all__ = ["configure_gl", "gl_backend", "apply_fast_render", "FAST_RENDER_DOC"]
+__all__ = ["configure_gl", "gl_backend", "apply_fast_render", "FAST_RENDER_DOC", "KeptCamera"]
 
 FAST_RENDER_DOC = (
     "fast_render=True turns off shadows (light_castshadow=0), reflections "
@@ -96,3 +96,37 @@ def apply_fast_render(model) -> None:
     model.light_castshadow[:] = 0
     model.mat_reflectance[:] = 0.0
     model.vis.quality.offsamples = 0
+
+
+class KeptCamera:
+    """One ``dm_control.mujoco.Camera`` kept for every frame of an env, instead of a new one per frame.
+
+    dm_control's ``Physics.render`` (and upstream RoboDesk's ``render``) builds a ``Camera``, and
+    with it a fresh ``MjvScene``, for each frame and frees it after; at 64x64 pixels that set-up is
+    a noticeable share of a frame's CPU. A kept camera renders the same images: its scene is
+    rebuilt from the physics at every :meth:`render`. ``setup(camera)``, if given, adjusts a newly
+    built camera (e.g. a free camera's pose). The camera is built at the first :meth:`render`, and
+    anew whenever ``physics`` is a different object than the one it was built for.
+    """
+
+    def __init__(self, height: int, width: int, camera_id: int | str = -1, setup=None):
+        self.height, self.width, self.camera_id, self.setup = height, width, camera_id, setup
+        self._camera = None
+
+    def render(self, physics):
+        """The frame, uint8 ``[height, width, 3]``, of ``physics`` (a ``dm_control.mujoco.Physics``)."""
+        if self._camera is None or self._camera._physics is not physics:  # noqa: SLF001
+            from dm_control.mujoco import Camera
+
+            self.free()
+            self._camera = Camera(physics, height=self.height, width=self.width, camera_id=self.camera_id)
+            if self.setup is not None:
+                self.setup(self._camera)
+        return self._camera.render()
+
+    def free(self) -> None:
+        """Release the camera's scene (as ``Physics.render`` does after each frame); the next
+        :meth:`render` builds a new camera."""
+        if self._camera is not None:
+            self._camera._scene.free()  # noqa: SLF001
+            self._camera = None

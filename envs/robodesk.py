@@ -36,7 +36,7 @@ import numpy as np
 import torch
 
 from .common import flat_float32, gym_to_torchrl, require
-from .rendering import apply_fast_render
+from .rendering import KeptCamera, apply_fast_render
 
 TASKS = ("flat_block_in_bin", "upright_block_off_table", "push_green")
 TASK_BONUS = 300.0
@@ -47,11 +47,18 @@ REWARD_SOURCES = ["none", *TASKS]
 STATE_DIM = 9 + 9 + 3 + 29 + 26
 
 
+def _upstream_free_camera(camera) -> None:
+    """Upstream RoboDesk's view: the free camera at distance 1.8, azimuth 90, elevation -60."""
+    cam = camera._render_camera  # noqa: SLF001
+    cam.distance, cam.azimuth, cam.elevation = 1.8, 90, -60
+    cam.lookat[:] = [0, 0.535, 1.1]
+
+
 def _classes():
     gym = require("gymnasium", "robodesk")
     upstream = require("robodesk.robodesk", "robodesk")
     PIL_Image = require("PIL.Image", "robodesk")
-    dm_mujoco = require("dm_control.mujoco", "robodesk")
+    require("dm_control.mujoco", "robodesk")  # KeptCamera renders with dm_control's Camera
 
     class Desk(upstream.RoboDesk):
         """Upstream RoboDesk with a paper-style renderer and an optional no-render path."""
@@ -66,37 +73,17 @@ def _classes():
             )
             self._render_images = render
             self._render_size = render_size
+            self._camera = KeptCamera(render_size, render_size, -1, setup=_upstream_free_camera)
             if fast_render:
                 apply_fast_render(self.physics.model.ptr)
 
-        def _camera(self):
-            """Upstream's free camera, built once and kept: upstream (as ``Physics.render``)
-            builds one with a fresh ``MjvScene`` per frame, the same images at a cost per frame;
-            built anew if the physics object changes."""
-            camera = getattr(self, "_kept_camera", None)
-            if camera is None or camera._physics is not self.physics:  # noqa: SLF001
-                self._free_camera()
-                s = self._render_size
-                camera = dm_mujoco.Camera(physics=self.physics, height=s, width=s, camera_id=-1)
-                cam = camera._render_camera  # noqa: SLF001 (upstream's free camera setup)
-                cam.distance, cam.azimuth, cam.elevation = 1.8, 90, -60
-                cam.lookat[:] = [0, 0.535, 1.1]
-                self._kept_camera = camera
-            return camera
-
-        def _free_camera(self):
-            camera = getattr(self, "_kept_camera", None)
-            if camera is not None:
-                camera._scene.free()  # noqa: SLF001
-                self._kept_camera = None
-
         def close(self):
-            self._free_camera()
+            self._camera.free()
             return super().close()
 
         def render(self, mode="rgb_array", resize=True):
             s = self._render_size
-            image = self._camera().render(depth=False, segmentation=False)
+            image = self._camera.render(self.physics)
             if not resize:
                 return image
             k = s / 120.0  # upstream's crop box is for a 120 px frame

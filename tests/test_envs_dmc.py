@@ -148,3 +148,18 @@ def test_dmc_pixels_kept_camera_match_physics_render(with_state, monkeypatch):
             np.testing.assert_allclose(td["observation"].numpy(), expected, rtol=1e-6)
     assert len(built) == 30 + 1  # 30 references, and the env's first render after the patch
     env.close()
+
+
+def test_kept_camera_follows_a_new_physics_object():
+    """A KeptCamera handed a different Physics builds a camera for it: the frame is that
+    physics' own ``Physics.render`` (cartpole then cheetah), not the first scene's."""
+    from dm_control import suite
+
+    from dreamsmooth.envs.rendering import KeptCamera
+
+    camera = KeptCamera(64, 64, 0)
+    for domain, task in (("cartpole", "swingup"), ("cheetah", "run"), ("cartpole", "swingup")):
+        physics = suite.load(domain, task, task_kwargs={"random": 0}).physics
+        np.testing.assert_array_equal(camera.render(physics), physics.render(height=64, width=64, camera_id=0))
+    camera.free()
+    camera.free()  # a second free is a no-op

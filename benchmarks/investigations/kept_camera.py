@@ -30,17 +30,16 @@ def make(name: str, per_frame: bool):
     base, _, flag = name.partition(":")
     env = envs.make(base, seed=0, **({"fast_render": True} if flag == "fast" else {}))
     if per_frame:
-        inner = env.base_env._env  # noqa: SLF001
-        owner = inner.desk if hasattr(inner, "desk") else inner  # RoboDesk's Desk, or DMC's pixels wrapper
-        render = owner.render if hasattr(inner, "desk") else owner.render_pixels
-        name_of = "render" if hasattr(inner, "desk") else "render_pixels"
+        inner = env.base_env._env  # noqa: SLF001 (RoboDesk's gymnasium env, or DMC's pixels wrapper)
+        kept = inner.desk._camera if hasattr(inner, "desk") else inner.camera  # noqa: SLF001
+        render = kept.render
 
-        def render_then_free(*args, **kwargs):
-            image = render(*args, **kwargs)
-            owner._free_camera()  # noqa: SLF001
+        def render_then_free(physics):
+            image = render(physics)
+            kept.free()
             return image
 
-        setattr(owner, name_of, render_then_free)
+        kept.render = render_then_free
     return env
 
 
