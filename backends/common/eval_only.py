@@ -114,12 +114,12 @@ def load_trained(run_dir, device: str | None = None, video="false") -> TrainedRu
         clock = LoopClock(action_repeat=int(getattr(env, "action_repeat", 1) or 1))
         clock.set(int(counters.get("agent_steps", 0)), int(counters.get("updates", 0)))
         agent.bind_clock(clock)
-    env = getattr(agent, "wrap_env", lambda e: e)(env)
+    wrap = getattr(agent, "wrap_env", lambda e: e)
+    env = wrap(env)
     rendered = resolve_video(video, env, agent.spec.obs_keys) == [RENDERED]
     eval_env = env
     if eval_in_worker(run.env.eval_workers, int(agent.spec.num_envs), rendered):  # the same seed: the same episodes
-        eval_env = WorkerEnv(run.env.name, run.env.make_options(), run.seed + EVAL_SEED_OFFSET,
-                             getattr(agent, "wrap_env", lambda e: e), env)
+        eval_env = WorkerEnv(run.env.name, run.env.make_options(), run.seed + EVAL_SEED_OFFSET, wrap, env)
     return TrainedRun(run_dir, run, eval_env, agent, RewardSmoother(**run.smooth), counters, spec_env=env)
 
 

@@ -10,7 +10,7 @@ mbrl-lib's model ``update`` and SAC ``update_parameters``, the calls alternating
 order flipping every round); it prints and writes the min and median over rounds of the process
 CPU time per call (ms)::
 
-    mkdir -p <dir> && for f in ensemble sac backprop; do git show <commit>:backends/mbpo/$f.py > <dir>/$f.py; done
+    mkdir -p <dir> && for f in ensemble sac backprop adam; do git show <commit>:backends/mbpo/$f.py > <dir>/$f.py; done
     PYTHONPATH=<mbrl dir> python benchmarks/speed/mbpo_before_after.py --before <dir> --json out.json
 """
 
